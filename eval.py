@@ -1,0 +1,61 @@
+"""Evaluate mjx_setup policies: N episodes in one jitted batch from the paper's start distribution.
+
+  python eval.py walk --checkpoint runs/walk/latest --episodes 100 --json
+
+Prints Success % (reached the goal without falling) and Distance % (share of the start-to-goal
+length covered); with --json the last stdout line is {"success": %, "distance": %, ...}.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+
+def parse_args(argv=None):
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("kind", choices=("walk",), help="walk: the default policy alone on its terrain")
+  p.add_argument("--checkpoint", type=pathlib.Path, default=pathlib.Path("runs/walk/latest"),
+                 help="checkpoint directory (with manifest.json and params/)")
+  p.add_argument("--episodes", type=int, default=100, help="episodes, all run in one batch")
+  p.add_argument("--horizon", type=int, default=None,
+                 help="policy steps per episode (default: the run's episode_length)")
+  p.add_argument("--seed", type=int, default=123, help="PRNG seed of the starts and terrains")
+  p.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
+  p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
+  return p.parse_args(argv)
+
+
+def main(argv=None):
+  args = parse_args(argv)
+  import jax
+  from mjx_setup import env as env_lib
+  from mjx_setup import evaluate, training
+
+  policy, cfg, manifest = training.load_policy(args.checkpoint, deterministic=not args.stochastic)
+  env = env_lib.BipedEnv(cfg.env)
+  horizon = args.horizon or int(cfg.ppo.episode_length)
+  result = evaluate.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes,
+                            horizon).summary()
+  result.update(checkpoint=str(args.checkpoint), env_steps=manifest.get("env_steps"),
+                terrain=cfg.env.terrain)
+  print(f"{args.kind} on {cfg.env.terrain}: Success {result['success']:.1f}%  "
+        f"Distance {result['distance']:.1f}%  ({args.episodes} episodes, {horizon} steps)")
+  if args.json:
+    print(json.dumps(result))
+  return 0
+
+
+def cli():
+  """main() with bad input reported as one line naming it, not a traceback."""
+  from mjx_setup.checkpoints import CheckpointError
+  try:
+    return main()
+  except (ValueError, FileNotFoundError, FileExistsError, CheckpointError) as e:
+    print(f"error: {e}", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+  sys.exit(cli())

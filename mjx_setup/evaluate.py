@@ -1,0 +1,70 @@
+"""Batched evaluation: N episodes in one jitted rollout from the env's start distribution.
+
+Success % = episodes that reached the terrain's goal without falling; Distance % = the share of the
+start-to-goal length covered (capped at 100), averaged over episodes.
+"""
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_setup import env as env_lib
+
+
+class Episodes(NamedTuple):
+  success: np.ndarray    # (N,) bool
+  distance: np.ndarray   # (N,) fraction of the start-to-goal length covered, in [0, 1]
+  fell: np.ndarray       # (N,) bool
+  steps: np.ndarray      # (N,) policy steps until done (or the horizon)
+  speed: np.ndarray      # (N,) mean forward speed (m/s) while running
+
+  def summary(self) -> dict:
+    return {"episodes": int(self.success.shape[0]),
+            "success": round(100.0 * float(self.success.mean()), 1),
+            "distance": round(100.0 * float(self.distance.mean()), 1),
+            "fell": round(100.0 * float(self.fell.mean()), 1),
+            "mean_speed": round(float(self.speed.mean()), 3)}
+
+
+def rollout(env: env_lib.BipedEnv, policy: Callable, key: jax.Array, episodes: int,
+            horizon: int) -> Episodes:
+  """Runs `episodes` envs for up to `horizon` policy steps; `policy(obs, key) -> action` (batched).
+
+  Each env stops at its first done (fall or goal) and is frozen from then on.
+  """
+  if episodes < 1 or horizon < 1:
+    raise ValueError(f"need episodes >= 1 and horizon >= 1, got {episodes}, {horizon}")
+  wrapped = env_lib.BatchedDepthWrapper(env_lib.brax_training.VmapWrapper(env)) \
+      if env.config.depth == "external" else env_lib.brax_training.VmapWrapper(env)
+
+  @jax.jit
+  def run(key):
+    k_reset, k_act = jax.random.split(key)
+    state = wrapped.reset(jax.random.split(k_reset, episodes))
+    start_x = state.pipeline_state.start_x
+    goal_x = state.pipeline_state.terrain.goal_x
+
+    def body(carry, k):
+      state, alive, steps, x_max = carry
+      action = policy(state.obs, k)
+      nxt = wrapped.step(state, action)
+      # Frozen envs keep their last state (so metrics stay those of the ending step).
+      nxt = jax.tree.map(lambda a, b: jnp.where(alive.reshape((-1,) + (1,) * (a.ndim - 1)), a, b),
+                         nxt, state)
+      x = nxt.pipeline_state.data.qpos[:, 0]
+      done = nxt.done > 0
+      return (nxt, alive & ~done, steps + alive, jnp.where(alive, jnp.maximum(x_max, x), x_max)), None
+
+    init = (state, jnp.ones(episodes, bool), jnp.zeros(episodes, jnp.int32), start_x)
+    (state, alive, steps, x_max), _ = jax.lax.scan(body, init, jax.random.split(k_act, horizon))
+    success = state.metrics["success"] > 0
+    fell = state.metrics["fell"] > 0
+    distance = jnp.clip((x_max - start_x) / (goal_x - start_x), 0.0, 1.0)
+    x_end = state.pipeline_state.data.qpos[:, 0]
+    speed = (x_end - start_x) / jnp.maximum(steps, 1) / env.dt
+    return success, distance, fell, steps, speed
+
+  return Episodes(*[np.asarray(a) for a in run(key)])

@@ -1,0 +1,36 @@
+"""Terrain oracle: which artifact comes next, how far it is, and whether it is "detected".
+
+The paper assumes an oracle terrain classifier that flags the next artifact when the robot is a
+fixed distance from it. Ours reads the terrain's metadata: the next artifact is the first one whose
+end is still ahead of the base; while the robot is on it the distance is 0.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from mjx_setup import terrain as terrain_lib
+
+DETECTION_DISTANCE = 1.5   # m before the artifact's start (our choice: see README "Oracle")
+
+
+class OracleReading(NamedTuple):
+  index: jax.Array      # () int, index of the next artifact (K when all are passed)
+  kind: jax.Array       # () int terrain code (FLAT when all are passed)
+  distance: jax.Array   # () m from the base to the artifact's start (0 on it, inf when none)
+  detected: jax.Array   # () bool, distance <= detection distance
+  passed: jax.Array     # (K,) bool, artifact k's end is behind the base
+
+
+def read(terrain: terrain_lib.Terrain, base_x, detection_distance: float = DETECTION_DISTANCE):
+  passed = terrain.artifact_end <= base_x
+  ahead = ~passed & (terrain.artifact_type != terrain_lib.FLAT)
+  k = terrain.artifact_type.shape[0]
+  index = jnp.where(ahead.any(), jnp.argmax(ahead), k)
+  safe = jnp.minimum(index, k - 1)
+  kind = jnp.where(index < k, terrain.artifact_type[safe], terrain_lib.FLAT)
+  distance = jnp.where(index < k, jnp.maximum(terrain.artifact_start[safe] - base_x, 0.0), jnp.inf)
+  return OracleReading(index=index, kind=kind, distance=distance,
+                       detected=distance <= detection_distance, passed=passed)

@@ -1,0 +1,287 @@
+"""Heightfield terrains, generated inside jit from a PRNG key and a difficulty in [0, 1].
+
+A terrain is a `Terrain` pytree: the heightfield heights in metres (nrow x ncol, rows along y,
+columns along x, MuJoCo's layout) plus its artifacts' metadata (type, start x, end x) and the goal x.
+Every env can carry its own terrain; `to_hfield_data` turns heights into MuJoCo's normalised
+`hfield_data`, which the env swaps into the MJX model per env.
+
+Layout (x is the direction of travel, the robot starts facing +x):
+  * the flat ground is at z = 0; gaps and the space between stepping stones drop to `GridSpec.z_low`
+    (a fall: the robot cannot recover from it);
+  * single terrain: one artifact starting at `ARTIFACT_X0`; the robot starts 0 to 2.2 m before it
+    (the paper's start distribution) and the goal is `GOAL_MARGIN` past its end;
+  * sequence: the five artifact types in a shuffled order, one per `SLOT_LENGTH` slot, each slot a
+    flat run-up followed by the artifact.
+
+Artifact dimensions at difficulty d in [0, 1] (`artifact_dimensions` computes them). The paper gives
+only the jump block (0.5 m high, 0.3 m long). The others are our choice for a 1.2 m tall biped with
+0.83 m legs and 0.2 m feet, in the spirit of the guided-curriculum terrains (Tidd et al. 2020):
+hard at d = 1 but within one stride, and flat (or nearly) at d = 0 so a curriculum can start there.
+  * jump:    one block, height 0.5 d m, length 0.3 m.
+  * gaps:    two gaps, width 0.1 + 0.3 d m (0.4 m at d = 1), 0.8 to 1.2 m of floor between.
+  * hurdles: two walls 0.1 m thick, height 0.05 + 0.15 d m (0.2 m at d = 1), 1.5 m apart.
+  * stairs:  4 steps up, a 0.9 m landing, 4 steps down; rise 0.05 + 0.12 d m (0.17 m, a building
+             stair, at d = 1), tread 0.35 m.
+  * stones:  a 2.4 m long field of square stones on a grid across the width: side 0.5 - 0.2 d m,
+             gap 0.05 + 0.15 d m, tops at 0 +- 0.03 d m; the grid's y offset is random.
+Vertical faces are as sharp as the grid allows: one cell (5 cm) between the two levels.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+FLAT, JUMP, GAPS, HURDLES, STAIRS, STONES = range(6)
+TERRAIN_NAMES = ("flat", "jump", "gaps", "hurdles", "stairs", "stones")
+ARTIFACT_TYPES = (JUMP, GAPS, HURDLES, STAIRS, STONES)
+SEQUENCE = "sequence"
+
+ARTIFACT_X0 = 3.0   # start x of the (first) artifact
+SLOT_LENGTH = 6.0   # x distance between consecutive artifact starts in a sequence
+GOAL_MARGIN = 3.0   # "several metres past the artifact"
+START_X_RANGE = (0.0, 2.2)   # paper: start x ~ U(0, 2.2) m before the artifact
+
+# Artifact dimensions (see module docstring).
+JUMP_HEIGHT, JUMP_LENGTH = 0.5, 0.3
+GAP_WIDTH = (0.1, 0.3)          # width = a + b d
+GAP_FLOOR = (0.8, 1.2)          # floor between the two gaps, uniform
+HURDLE_HEIGHT = (0.05, 0.15)
+HURDLE_THICKNESS, HURDLE_SPACING = 0.1, 1.5
+STAIR_RISE = (0.05, 0.12)
+STAIR_TREAD, STAIR_LANDING, STAIR_STEPS = 0.35, 0.9, 4
+STONE_FIELD_LENGTH = 2.4
+STONE_SIDE = (0.5, -0.2)
+STONE_GAP = (0.05, 0.15)
+STONE_JITTER = 0.03
+
+
+@dataclasses.dataclass(frozen=True)
+class GridSpec:
+  """Static shape of the heightfield: fixed per compiled model."""
+  length: float = 13.0   # x extent (m)
+  width: float = 5.0     # y extent (m), centred on y = 0
+  cell: float = 0.05     # cell size (m), both axes
+  x_min: float = -1.0    # x of the first column
+  z_low: float = -1.0    # lowest representable height (bottom of gaps)
+  z_high: float = 1.0    # highest representable height
+
+  def __post_init__(self):
+    if not 0.0 < self.cell <= 0.05:
+      raise ValueError(f"GridSpec.cell must be in (0, 0.05] m, got {self.cell}")
+    for name in ("length", "width"):
+      value = getattr(self, name)
+      if value <= 0 or abs(value / self.cell - round(value / self.cell)) > 1e-6:
+        raise ValueError(f"GridSpec.{name}={value} must be a positive multiple of cell={self.cell}")
+    if not self.z_low < 0.0 < self.z_high:
+      raise ValueError(f"GridSpec needs z_low < 0 < z_high, got {self.z_low}, {self.z_high}")
+
+  @property
+  def ncol(self) -> int:
+    return int(round(self.length / self.cell)) + 1
+
+  @property
+  def nrow(self) -> int:
+    return int(round(self.width / self.cell)) + 1
+
+  @property
+  def x_max(self) -> float:
+    return self.x_min + self.length
+
+  def xs(self) -> np.ndarray:
+    return self.x_min + self.cell * np.arange(self.ncol)
+
+  def ys(self) -> np.ndarray:
+    return -self.width / 2 + self.cell * np.arange(self.nrow)
+
+
+SINGLE_GRID = GridSpec()
+SEQUENCE_GRID = GridSpec(length=37.0)
+
+
+def grid_for(terrain: str) -> GridSpec:
+  return SEQUENCE_GRID if terrain == SEQUENCE else SINGLE_GRID
+
+
+@struct.dataclass
+class Terrain:
+  heights: jax.Array         # (nrow, ncol) metres
+  artifact_type: jax.Array   # (K,) int32 codes from TERRAIN_NAMES
+  artifact_start: jax.Array  # (K,) x where the artifact begins
+  artifact_end: jax.Array    # (K,) x where it ends
+  goal_x: jax.Array          # () x the robot must reach
+  difficulty: jax.Array      # () the difficulty it was made with
+
+
+def terrain_code(name: str) -> int:
+  """Integer code of a terrain name, with a clear error for unknown names."""
+  if name not in TERRAIN_NAMES:
+    raise ValueError(f"unknown terrain {name!r}; expected one of {TERRAIN_NAMES + (SEQUENCE,)}")
+  return TERRAIN_NAMES.index(name)
+
+
+def check_difficulty(difficulty) -> None:
+  """Raises on a concrete difficulty outside [0, 1] (traced values are clipped instead)."""
+  if isinstance(difficulty, jax.core.Tracer):
+    return
+  d = np.asarray(difficulty)
+  if not np.all(np.isfinite(d)) or np.any(d < 0.0) or np.any(d > 1.0):
+    raise ValueError(f"difficulty must be in [0, 1], got {difficulty!r}")
+
+
+def artifact_dimensions(kind: int, difficulty: float) -> dict:
+  """The documented dimensions of an artifact type at a difficulty (for tests and docs)."""
+  d = float(difficulty)
+  return {
+      JUMP: dict(height=JUMP_HEIGHT * d, length=JUMP_LENGTH),
+      GAPS: dict(width=GAP_WIDTH[0] + GAP_WIDTH[1] * d),
+      HURDLES: dict(height=HURDLE_HEIGHT[0] + HURDLE_HEIGHT[1] * d, thickness=HURDLE_THICKNESS),
+      STAIRS: dict(rise=STAIR_RISE[0] + STAIR_RISE[1] * d, tread=STAIR_TREAD, steps=STAIR_STEPS),
+      STONES: dict(side=STONE_SIDE[0] + STONE_SIDE[1] * d, gap=STONE_GAP[0] + STONE_GAP[1] * d),
+  }[kind]
+
+
+def _box(x, lo, hi):
+  """1 where lo <= x < hi: the cells whose vertex lies on the artifact."""
+  return ((x >= lo) & (x < hi)).astype(jnp.float32)
+
+
+def _profiles(key, d, x, y, grid: GridSpec):
+  """Height contribution and length of every artifact type starting at x = 0.
+
+  Returns heights (5, nrow, ncol) and lengths (5,), one entry per ARTIFACT_TYPES, so a
+  jit-compatible selection by type is a gather. Heights are relative to the flat ground (0).
+  """
+  k_gap, k_stone_y, k_stone_h = jax.random.split(key, 3)
+  ones = jnp.ones((y.shape[0], 1))
+  drop = grid.z_low  # depth below the ground of a hole
+
+  jump = JUMP_HEIGHT * d * _box(x, 0.0, JUMP_LENGTH)
+
+  gap_w = GAP_WIDTH[0] + GAP_WIDTH[1] * d
+  floor = jax.random.uniform(k_gap, (), minval=GAP_FLOOR[0], maxval=GAP_FLOOR[1])
+  gaps = drop * (_box(x, 0.0, gap_w) + _box(x, gap_w + floor, 2 * gap_w + floor))
+  gaps_len = 2 * gap_w + floor
+
+  hurdle_h = HURDLE_HEIGHT[0] + HURDLE_HEIGHT[1] * d
+  hurdles = hurdle_h * (_box(x, 0.0, HURDLE_THICKNESS)
+                        + _box(x, HURDLE_SPACING, HURDLE_SPACING + HURDLE_THICKNESS))
+  hurdles_len = HURDLE_SPACING + HURDLE_THICKNESS
+
+  rise = STAIR_RISE[0] + STAIR_RISE[1] * d
+  up_len = STAIR_STEPS * STAIR_TREAD
+  top = up_len + STAIR_LANDING
+  stairs_len = top + up_len
+  step_up = jnp.clip(jnp.floor(x / STAIR_TREAD) + 1, 0, STAIR_STEPS)
+  step_down = jnp.clip(STAIR_STEPS - jnp.floor((x - top) / STAIR_TREAD), 0, STAIR_STEPS)
+  stairs = rise * jnp.where(x < top, step_up, step_down) * _box(x, 0.0, stairs_len)
+
+  side = STONE_SIDE[0] + STONE_SIDE[1] * d
+  pitch = side + STONE_GAP[0] + STONE_GAP[1] * d
+  y0 = jax.random.uniform(k_stone_y, (), maxval=pitch)
+  n_stone = int(np.ceil(STONE_FIELD_LENGTH / 0.3)) + 1
+  n_lat = int(np.ceil(grid.width / 0.3)) + 3
+  y_rel = y + grid.width / 2 - y0
+  jitter = STONE_JITTER * d * jax.random.uniform(k_stone_h, (n_lat, n_stone), minval=-1, maxval=1)
+  ix = jnp.floor(x / pitch).astype(jnp.int32)
+  iy = jnp.floor(y_rel / pitch).astype(jnp.int32) + 1
+  on_x = (x - ix * pitch) < side
+  on_y = (y_rel - (iy - 1) * pitch) < side
+  top_h = jitter[jnp.clip(iy, 0, n_lat - 1)[:, None], jnp.clip(ix, 0, n_stone - 1)[None, :]]
+  in_field = _box(x, 0.0, STONE_FIELD_LENGTH)[None, :]
+  stone_h = jnp.where(on_y[:, None] & on_x[None, :], top_h, drop)
+  stones = in_field * stone_h
+
+  heights = jnp.stack([jump * ones, gaps * ones, hurdles * ones, stairs * ones, stones])
+  lengths = jnp.stack([jnp.asarray(JUMP_LENGTH), gaps_len, hurdles_len, jnp.asarray(stairs_len),
+                       jnp.asarray(STONE_FIELD_LENGTH)])
+  return heights, lengths
+
+
+def _build(key, kinds, difficulty, grid: GridSpec) -> Terrain:
+  """Heights of a terrain with `kinds[k]` (a code in ARTIFACT_TYPES or FLAT) in slot k."""
+  d = jnp.clip(jnp.asarray(difficulty, jnp.float32), 0.0, 1.0)
+  xs = jnp.asarray(grid.xs(), jnp.float32)
+  ys = jnp.asarray(grid.ys(), jnp.float32)
+  heights = jnp.zeros((grid.nrow, grid.ncol), jnp.float32)
+  starts, ends = [], []
+  keys = jax.random.split(key, len(kinds))
+  for slot, kind in enumerate(kinds):
+    x0 = ARTIFACT_X0 + slot * SLOT_LENGTH
+    # +1e-4: vertices that sit on an edge in exact arithmetic fall on the same side every time.
+    profiles, lengths = _profiles(keys[slot], d, xs - x0 + 1e-4, ys, grid)
+    index = jnp.clip(kind - 1, 0, len(ARTIFACT_TYPES) - 1)
+    is_artifact = kind != FLAT
+    heights = heights + jnp.where(is_artifact, profiles[index], 0.0)
+    starts.append(jnp.asarray(x0, jnp.float32))
+    ends.append(x0 + jnp.where(is_artifact, lengths[index], 0.0))
+  ends = jnp.stack(ends)
+  heights = jnp.clip(heights, grid.z_low, grid.z_high)
+  return Terrain(heights=heights, artifact_type=jnp.asarray(kinds, jnp.int32),
+                 artifact_start=jnp.stack(starts), artifact_end=ends,
+                 goal_x=ends[-1] + GOAL_MARGIN, difficulty=d)
+
+
+def make_single(key, kind, difficulty, grid: GridSpec = SINGLE_GRID) -> Terrain:
+  """One artifact of `kind` (a code, may be traced; FLAT gives flat ground) at ARTIFACT_X0."""
+  check_difficulty(difficulty)
+  if not isinstance(kind, jax.core.Tracer) and int(kind) not in range(len(TERRAIN_NAMES)):
+    raise ValueError(f"unknown terrain code {kind!r}; expected 0..{len(TERRAIN_NAMES) - 1}")
+  _check_fits(grid, 1)
+  return _build(key, [jnp.asarray(kind, jnp.int32)], difficulty, grid)
+
+
+def make_sequence(key, difficulty, grid: GridSpec = SEQUENCE_GRID,
+                  types: Sequence[int] = ARTIFACT_TYPES) -> Terrain:
+  """The artifact `types` (default: all five) once each, in an order shuffled by `key`."""
+  check_difficulty(difficulty)
+  bad = [t for t in types if t not in ARTIFACT_TYPES]
+  if bad or not types:
+    raise ValueError(f"sequence types must be artifact codes {ARTIFACT_TYPES}, got {tuple(types)}")
+  _check_fits(grid, len(types))
+  k_order, k_build = jax.random.split(key)
+  order = jax.random.permutation(k_order, jnp.asarray(types, jnp.int32))
+  return _build(k_build, [order[i] for i in range(len(types))], difficulty, grid)
+
+
+def make(key, terrain: str, difficulty, grid: GridSpec | None = None) -> Terrain:
+  """Terrain by name: one of TERRAIN_NAMES or "sequence"."""
+  if terrain == SEQUENCE:
+    return make_sequence(key, difficulty, grid or SEQUENCE_GRID)
+  return make_single(key, terrain_code(terrain), difficulty, grid or SINGLE_GRID)
+
+
+def _check_fits(grid: GridSpec, slots: int):
+  longest = STAIR_STEPS * STAIR_TREAD * 2 + STAIR_LANDING
+  needed = ARTIFACT_X0 + (slots - 1) * SLOT_LENGTH + longest + GOAL_MARGIN + 2.0
+  if grid.x_max < needed or grid.x_min > -0.5:
+    raise ValueError(f"GridSpec x range [{grid.x_min}, {grid.x_max}] too short for {slots} "
+                     f"artifact slot(s): need [-0.5, {needed}]")
+
+
+def to_hfield_data(heights: jax.Array, grid: GridSpec) -> jax.Array:
+  """MuJoCo's normalised, flattened hfield_data (row-major, values in [0, 1])."""
+  return ((heights - grid.z_low) / (grid.z_high - grid.z_low)).reshape(-1)
+
+
+def height_at(heights: jax.Array, grid: GridSpec, x, y):
+  """Terrain surface height at world (x, y): MuJoCo's two triangles per cell.
+
+  MuJoCo splits cell (r, c) along the diagonal from vertex (r, c) to (r + 1, c + 1). Points off the
+  grid are clamped to its border.
+  """
+  u = jnp.clip((x - grid.x_min) / grid.cell, 0.0, grid.ncol - 1 - 1e-4)
+  v = jnp.clip((y + grid.width / 2) / grid.cell, 0.0, grid.nrow - 1 - 1e-4)
+  c, r = jnp.floor(u).astype(jnp.int32), jnp.floor(v).astype(jnp.int32)
+  fu, fv = u - c, v - r
+  h00 = heights[r, c]
+  h11 = heights[r + 1, c + 1]
+  h01 = heights[r, c + 1]      # +x neighbour
+  h10 = heights[r + 1, c]      # +y neighbour
+  lower = fu >= fv             # triangle (r,c), (r,c+1), (r+1,c+1)
+  return jnp.where(lower, h00 + fu * (h01 - h00) + fv * (h11 - h01),
+                   h00 + fv * (h10 - h00) + fu * (h11 - h10))

@@ -1,0 +1,171 @@
+"""The MJX env: observation layout, the 51-d robot state, start distribution, depth timing, errors."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_setup import env as E
+from mjx_setup import robot
+from mjx_setup import robot_state as RS
+from mjx_setup import terrain as T
+
+S = RS.SLICES
+N_ENVS = 16
+
+
+@pytest.fixture(scope="module")
+def env():
+  return E.make(terrain="jump", difficulty=1.0)
+
+
+@pytest.fixture(scope="module")
+def fns(env):
+  return dict(reset=jax.jit(env.reset), step=jax.jit(env.step),
+              vreset=jax.jit(jax.vmap(env.reset)))
+
+
+def _hold(env, state):
+  """Joint PD toward the straight standing pose, as normalised torques."""
+  idx = env.idx
+  q = state.pipeline_state.data.qpos[idx.qpos_joints]
+  qd = state.pipeline_state.data.qvel[idx.qvel_joints]
+  return jnp.clip(-1.0 * q - 0.05 * qd, -1.0, 1.0)
+
+
+def test_observation_layout(env, fns):
+  state = fns["reset"](jax.random.PRNGKey(0))
+  assert state.obs["state"].shape == (51,) and len(RS.NAMES) == 51
+  assert state.obs["pixels/depth"].shape == (48, 48, 1)
+  assert env.observation_size == {"state": (51,), "pixels/depth": (48, 48, 1)}
+  assert env.action_size == 12
+  depth = np.asarray(state.obs["pixels/depth"])
+  assert 0.0 <= depth.min() and depth.max() <= 1.0 and depth.std() > 0.01
+  vec = np.asarray(state.obs["state"])
+  assert vec[S["height"]] == pytest.approx(robot.STAND_HEIGHT, abs=0.01)
+  assert list(vec[S["swing"]]) == [1.0, 0.0]
+
+
+def test_start_distribution(fns):
+  states = fns["vreset"](jax.random.split(jax.random.PRNGKey(1), N_ENVS))
+  data = states.pipeline_state.data
+  before = np.asarray(states.pipeline_state.terrain.artifact_start[:, 0] - data.qpos[:, 0])
+  y = np.asarray(data.qpos[:, 1])
+  yaw = np.asarray(jax.vmap(lambda q: RS.quat_to_euler(q)[2])(data.qpos[:, 3:7]))
+  assert before.min() >= 0.0 and before.max() <= 2.2 and before.std() > 0.3
+  assert np.abs(y).max() <= 0.6 and y.std() > 0.15
+  assert np.abs(yaw).max() <= 0.3 + 1e-6 and yaw.std() > 0.08
+
+
+def test_contacts_flags_and_prev_contacts_when_standing(env, fns):
+  state = fns["reset"](jax.random.PRNGKey(2))
+  assert float(state.obs["state"][S["contacts"]].sum()) == 0.0   # placed 2 mm above the ground
+  history = []
+  for _ in range(30):
+    state = fns["step"](state, _hold(env, state))
+    history.append(np.asarray(state.obs["state"]))
+  vec = history[-1]
+  assert np.all(vec[S["contacts"]] == 1.0)            # all 8 sole spheres on the ground
+  for prev, now in zip(history[:-1], history[1:]):    # c_{t-1} is the previous step's c_t
+    assert np.array_equal(now[S["prev_contacts"]], prev[S["contacts"]])
+  # Both feet touched down; the first touchdown of the swing (right) foot flipped the flags once.
+  assert list(vec[S["swing"]]) == [0.0, 1.0]
+  assert abs(vec[S["pitch"]]) < 0.1 and abs(vec[S["roll"]]) < 0.1
+  assert float(state.done) == 0.0
+
+
+def test_swing_flags_flip_on_touchdown_of_the_swing_foot():
+  right_swing = jnp.array([1.0, 0.0])
+  none, right, left = jnp.zeros(8), jnp.r_[jnp.ones(4), jnp.zeros(4)], jnp.r_[jnp.zeros(4), jnp.ones(4)]
+  # Right (swing) foot touches down: the left foot becomes the swing foot.
+  assert list(RS.update_swing(right_swing, right, none)) == [0.0, 1.0]
+  # The stance foot touching down does not flip; nor does a foot that stays in contact.
+  assert list(RS.update_swing(right_swing, left, none)) == [1.0, 0.0]
+  assert list(RS.update_swing(right_swing, right, right)) == [1.0, 0.0]
+  # One sphere is enough for a touchdown.
+  one = jnp.zeros(8).at[6].set(1.0)
+  assert list(RS.update_swing(jnp.array([0.0, 1.0]), one, none)) == [1.0, 0.0]
+
+
+def test_height_is_measured_above_the_block(env):
+  ter = T.make_single(jax.random.PRNGKey(0), T.JUMP, 1.0)
+  qpos = np.zeros(env.mj_model.nq)
+  qpos[[0, 2, 3]] = [T.ARTIFACT_X0 + 0.15, 0.5 + 1.0, 1.0]   # over the 0.5 m block
+  vec = RS.build(jnp.asarray(qpos), jnp.zeros(env.mj_model.nv), jnp.zeros(8), jnp.zeros(8),
+                 jnp.array([1.0, 0.0]), ter.heights, env.grid, env.idx)
+  assert float(vec[S["height"]]) == pytest.approx(1.0, abs=1e-5)
+  qpos[0] = T.ARTIFACT_X0 - 0.5                                  # in front of it
+  vec = RS.build(jnp.asarray(qpos), jnp.zeros(env.mj_model.nv), jnp.zeros(8), jnp.zeros(8),
+                 jnp.array([1.0, 0.0]), ter.heights, env.grid, env.idx)
+  assert float(vec[S["height"]]) == pytest.approx(1.5, abs=1e-5)
+
+
+def test_velocities_are_in_heading_and_body_frames(env):
+  ter = T.make_single(jax.random.PRNGKey(0), T.FLAT, 0.0)
+  yaw = 0.7
+  qpos = np.zeros(env.mj_model.nq)
+  qpos[[2, 3, 6]] = [1.0, np.cos(yaw / 2), np.sin(yaw / 2)]
+  qvel = np.zeros(env.mj_model.nv)
+  qvel[0:2] = [np.cos(yaw), np.sin(yaw)]   # 1 m/s along the heading, in world coordinates
+  qvel[5] = 0.4                            # yaw rate (body frame)
+  vec = np.asarray(RS.build(jnp.asarray(qpos), jnp.asarray(qvel), jnp.zeros(8), jnp.zeros(8),
+                            jnp.array([1.0, 0.0]), ter.heights, env.grid, env.idx))
+  assert np.allclose(vec[S["lin_vel"]], [1.0, 0.0, 0.0], atol=1e-5)
+  assert np.allclose(vec[S["ang_vel"]], [0.0, 0.0, 0.4], atol=1e-6)
+
+
+def test_depth_refreshes_at_20hz_and_is_gimballed(env, fns):
+  state = fns["reset"](jax.random.PRNGKey(3))
+  frames = []
+  for _ in range(6):
+    state = fns["step"](state, jnp.zeros(12))
+    frames.append(np.asarray(state.obs["pixels/depth"]))
+  # substeps=2: a new frame every 3 policy steps (every 6 physics steps), held in between.
+  assert np.array_equal(frames[0], frames[1])
+  assert np.array_equal(frames[3], frames[4])
+  assert not np.array_equal(frames[1], frames[2]) and not np.array_equal(frames[4], frames[5])
+  sim = state.pipeline_state
+  render = jax.jit(env.render_depth)
+  level = render(sim)
+  tilt = 0.3
+  q = sim.data.qpos
+  # Roll the base by 0.3 rad about its x axis: the gimballed camera sees the same image.
+  rolled = q.at[3:7].set(jnp.array([q[3] * np.cos(tilt / 2), q[3] * np.sin(tilt / 2),
+                                    q[6] * np.sin(tilt / 2), q[6] * np.cos(tilt / 2)]))
+  assert np.allclose(np.asarray(render(sim.replace(data=sim.data.replace(qpos=rolled)))),
+                     np.asarray(level), atol=2e-3)
+
+
+def test_batched_depth_wrapper_matches_inline_render():
+  env = E.make(terrain="gaps", depth="external")
+  wrapped = E.wrap(env, episode_length=100)
+  state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(4), 2))
+  step = jax.jit(wrapped.step)
+  first = np.asarray(state.obs["pixels/depth"])
+  state = step(state, jnp.zeros((2, 12)))
+  assert np.array_equal(np.asarray(state.obs["pixels/depth"]), first)   # held
+  state = step(step(state, jnp.zeros((2, 12))), jnp.zeros((2, 12)))    # 6 physics steps: new frame
+  expected = jax.jit(jax.vmap(env.render_depth))(state.pipeline_state)
+  assert np.allclose(np.asarray(state.obs["pixels/depth"]), np.asarray(expected))
+  assert not np.array_equal(np.asarray(state.obs["pixels/depth"]), first)
+
+
+def test_sequence_env_resets_before_the_first_artifact():
+  env = E.make(terrain="sequence", depth="off")
+  state = jax.jit(env.reset)(jax.random.PRNGKey(5))
+  ter = state.pipeline_state.terrain
+  assert ter.artifact_type.shape == (5,)
+  reading = env.oracle(state.pipeline_state)
+  assert int(reading.index) == 0 and int(reading.kind) == int(ter.artifact_type[0])
+  assert 0.0 <= float(reading.distance) <= 2.2
+
+
+@pytest.mark.parametrize("overrides, match", [
+    (dict(terrain="lava"), "'lava'"),
+    (dict(difficulty=1.2), "difficulty"),
+    (dict(depth="sometimes"), "sometimes"),
+    (dict(substeps=4), "substeps=4"),
+    (dict(colour="red"), "colour"),
+])
+def test_bad_config_is_named(overrides, match):
+  with pytest.raises(ValueError, match=match):
+    E.make(**overrides)

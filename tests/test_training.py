@@ -1,0 +1,113 @@
+"""train.py's pipeline on a tiny run: checkpoint, resume with the step count carried on, eval,
+and clear errors for missing/corrupt/mismatched checkpoints."""
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_setup import checkpoints
+from mjx_setup import evaluate
+from mjx_setup import training
+
+
+def tiny_config():
+  cfg = training.run_config("walk")
+  cfg.env.depth = "off"
+  p = cfg.ppo
+  p.num_timesteps, p.num_envs, p.num_eval_envs, p.episode_length = 320, 8, 4, 40
+  p.batch_size, p.num_minibatches, p.unroll_length, p.num_updates_per_batch = 8, 2, 5, 1
+  p.num_evals, p.policy_hidden, p.value_hidden = 2, (16,), (16,)
+  cfg.checkpoint_minutes = 0.0
+  return cfg
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+  out = tmp_path_factory.mktemp("walk")
+  cfg = tiny_config()
+  training.train(cfg, out, progress=True)
+  first = checkpoints.read_manifest(out / "latest")
+  return cfg, out, first
+
+
+def test_run_writes_logs_curve_and_checkpoint(run):
+  cfg, out, manifest = run
+  assert manifest["env_steps"] >= 320 and manifest["seed"] == 0
+  assert manifest["config"]["ppo"]["num_envs"] == 8 and manifest["git_revision"]
+  assert (out / "metrics.csv").read_text().splitlines()[0].startswith("step,wall_s")
+  assert (out / "learning_curve.png").stat().st_size > 1000
+  assert any((out / "tb").iterdir())
+
+
+def test_resume_continues_the_step_count(run):
+  cfg, out, first = run
+  cfg = cfg.copy_and_resolve_references()
+  cfg.ppo.num_timesteps = first["env_steps"] + 320
+  with pytest.raises(FileExistsError, match="--resume"):
+    training.train(cfg, out, progress=False)
+  training.train(cfg, out, resume=True, progress=False)
+  second = checkpoints.read_manifest(out / "latest")
+  assert second["env_steps"] >= first["env_steps"] + 320
+  assert second["wall_clock_s"] > first["wall_clock_s"]
+  params = checkpoints.load(out / "latest", like=training.initial_params(cfg))
+  assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(params))
+  rows = (out / "metrics.csv").read_text().splitlines()[1:]
+  steps = [int(float(r.split(",")[0])) for r in rows]
+  assert steps == sorted(steps) and steps[-1] >= second["env_steps"] - 1
+
+
+def test_eval_runs_the_checkpoint_in_one_batch(run):
+  cfg, out, _ = run
+  policy, loaded_cfg, _ = training.load_policy(out / "latest")
+  env = training.env_lib.BipedEnv(loaded_cfg.env)
+  episodes = evaluate.rollout(env, policy, jax.random.PRNGKey(0), episodes=6, horizon=30)
+  summary = episodes.summary()
+  assert summary["episodes"] == 6 and 0.0 <= summary["distance"] <= 100.0
+  assert episodes.steps.max() <= 30
+
+
+def test_missing_corrupt_and_mismatched_checkpoints_are_named(run, tmp_path):
+  cfg, out, _ = run
+  with pytest.raises(checkpoints.CheckpointError, match="nowhere"):
+    checkpoints.load(tmp_path / "nowhere")
+  broken = tmp_path / "broken"
+  shutil.copytree(out / "latest", broken)
+  (broken / "manifest.json").write_text("{not json")
+  with pytest.raises(checkpoints.CheckpointError, match="corrupt.*manifest"):
+    checkpoints.load(broken)
+  wider = cfg.copy_and_resolve_references()
+  wider.ppo.policy_hidden = (32,)
+  with pytest.raises(checkpoints.CheckpointError, match=r"latest/params: policy/params/hidden_0/\w+ has shape \(16,\), the config expects \(32,\)"):
+    checkpoints.load(out / "latest", like=training.initial_params(wider))
+
+
+def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
+  cfg, out, _ = run
+  target = tmp_path / "ckpt"
+  shutil.copytree(out / "latest", target)
+  before = checkpoints.read_manifest(target)
+  # A child process writes a big checkpoint over `target` and is killed -9 mid-write.
+  script = textwrap.dedent(f"""
+      import numpy as np, os, sys
+      from mjx_setup import checkpoints
+      big = {{"w": np.zeros((4000, 4000), np.float32)}}
+      print("writing", flush=True)
+      for _ in range(100):
+          checkpoints.save({str(target)!r}, (big, big, big), {{"env_steps": -1}})
+  """)
+  child = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE)
+  assert child.stdout.readline().strip() == b"writing"
+  import time
+  time.sleep(1.5)
+  os.kill(child.pid, signal.SIGKILL)
+  child.wait()
+  after = checkpoints.read_manifest(target)
+  assert after["env_steps"] in (before["env_steps"], -1)   # the old one, or a complete new one
+  params = checkpoints.load(target)
+  assert len(params) == 3
