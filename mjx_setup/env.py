@@ -122,6 +122,10 @@ class BipedEnv(Env):
 
   def reset_to(self, rng: jax.Array, terrain: terrain_lib.Terrain) -> State:
     """Reset onto a given terrain (jit-compatible: a curriculum passes a freshly made one)."""
+    expected = (self.grid.nrow, self.grid.ncol)
+    if tuple(terrain.heights.shape) != expected:
+      raise ValueError(f"terrain heights have shape {tuple(terrain.heights.shape)}, this env's grid "
+                       f"needs {expected} (terrain {self.config.terrain!r})")
     cfg = self.config
     kx, ky, kyaw = jax.random.split(rng, 3)
     x = terrain.artifact_start[0] - jax.random.uniform(kx, (), minval=cfg.start_x[0],
@@ -149,6 +153,8 @@ class BipedEnv(Env):
                  metrics=metrics, info={})
 
   def step(self, state: State, action: jax.Array) -> State:
+    if tuple(action.shape) != (self.action_size,):
+      raise ValueError(f"action has shape {tuple(action.shape)}, expected ({self.action_size},)")
     sim: SimState = state.pipeline_state
     model = self._model_for(sim.terrain)
     ctrl = jnp.clip(action, -1.0, 1.0)

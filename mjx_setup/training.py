@@ -125,6 +125,13 @@ def plot_curve(csv_path: pathlib.Path, png: pathlib.Path):
   plt.close(fig)
 
 
+def planned_steps(num_timesteps: int, p: ml_collections.ConfigDict) -> int:
+  """Env steps Brax's ppo.train will run for `num_timesteps`: it rounds up to whole epochs."""
+  per_update = int(p.batch_size) * int(p.unroll_length) * int(p.num_minibatches)
+  evals = max(int(p.num_evals) - 1, 1)
+  return evals * math.ceil(num_timesteps / (evals * per_update)) * per_update
+
+
 def _ppo_kwargs(cfg: ml_collections.ConfigDict) -> dict:
   p = cfg.ppo
   return dict(
@@ -168,7 +175,7 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
   out.mkdir(parents=True, exist_ok=True)
   (out / "config.json").write_text(cfg.to_json(indent=2))
 
-  logger = RunLogger(out, int(cfg.ppo.num_timesteps), start_step, show_bar=progress)
+  logger = RunLogger(out, start_step + planned_steps(remaining, cfg.ppo), start_step, show_bar=progress)
   t0 = time.time()
   last = dict(save=time.time(), step=0, metrics={})
 

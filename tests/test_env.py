@@ -169,3 +169,14 @@ def test_sequence_env_resets_before_the_first_artifact():
 def test_bad_config_is_named(overrides, match):
   with pytest.raises(ValueError, match=match):
     E.make(**overrides)
+
+
+def test_wrong_shapes_are_named(env, fns):
+  seq = T.make_sequence(jax.random.PRNGKey(0), 1.0)
+  with pytest.raises(ValueError, match=r"\(101, 741\).*\(101, 261\)"):
+    env.reset_to(jax.random.PRNGKey(0), seq)
+  state = fns["reset"](jax.random.PRNGKey(0))
+  with pytest.raises(ValueError, match=r"action has shape \(6,\), expected \(12,\)"):
+    env.step(state, jnp.zeros(6))
+  with pytest.raises(ValueError, match=r"heights shape \(3, 3\)"):
+    robot.set_heights(env.mj_model.__copy__(), np.zeros((3, 3)), env.grid)

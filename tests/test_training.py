@@ -38,7 +38,8 @@ def run(tmp_path_factory):
 
 def test_run_writes_logs_curve_and_checkpoint(run):
   cfg, out, manifest = run
-  assert manifest["env_steps"] >= 320 and manifest["seed"] == 0
+  assert manifest["env_steps"] == training.planned_steps(320, cfg.ppo) == 320
+  assert manifest["seed"] == 0
   assert manifest["config"]["ppo"]["num_envs"] == 8 and manifest["git_revision"]
   assert (out / "metrics.csv").read_text().splitlines()[0].startswith("step,wall_s")
   assert (out / "learning_curve.png").stat().st_size > 1000
