@@ -47,15 +47,6 @@ def main(argv=None):
   return 0
 
 
-def cli():
-  """main() with bad input reported as one line naming it, not a traceback."""
-  from mjx_setup.checkpoints import CheckpointError
-  try:
-    return main()
-  except (ValueError, FileNotFoundError, FileExistsError, CheckpointError) as e:
-    print(f"error: {e}", file=sys.stderr)
-    return 2
-
-
 if __name__ == "__main__":
-  sys.exit(cli())
+  from mjx_setup import cli
+  sys.exit(cli.run(main))

@@ -132,7 +132,8 @@ def planned_steps(num_timesteps: int, p: ml_collections.ConfigDict) -> int:
   return evals * math.ceil(num_timesteps / (evals * per_update)) * per_update
 
 
-def _ppo_kwargs(cfg: ml_collections.ConfigDict) -> dict:
+def ppo_kwargs(cfg: ml_collections.ConfigDict) -> dict:
+  """ppo.train's keyword arguments from a run config (all but steps, evals, seed, callbacks)."""
   p = cfg.ppo
   return dict(
       episode_length=int(p.episode_length), num_envs=int(p.num_envs),
@@ -149,7 +150,7 @@ def _ppo_kwargs(cfg: ml_collections.ConfigDict) -> dict:
 def initial_params(cfg: ml_collections.ConfigDict, env=None):
   """Untrained (normalizer, policy, value) of the configured network: Brax with 0 steps."""
   env = env or env_lib.BipedEnv(cfg.env)
-  _, params, _ = ppo.train(environment=env, num_timesteps=0, seed=int(cfg.ppo.seed), **_ppo_kwargs(cfg))
+  _, params, _ = ppo.train(environment=env, num_timesteps=0, seed=int(cfg.ppo.seed), **ppo_kwargs(cfg))
   return params
 
 
@@ -199,7 +200,7 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
   _, params, _ = ppo.train(
       environment=env, num_timesteps=remaining, num_evals=int(cfg.ppo.num_evals),
       seed=int(cfg.ppo.seed) + start_step, restore_params=restore, progress_fn=progress_fn,
-      policy_params_fn=policy_params_fn, **_ppo_kwargs(cfg))
+      policy_params_fn=policy_params_fn, **ppo_kwargs(cfg))
   save(params)
   logger.close()
   return params, last["metrics"]

@@ -112,3 +112,14 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
   assert after["env_steps"] in (before["env_steps"], -1)   # the old one, or a complete new one
   params = checkpoints.load(target)
   assert len(params) == 3
+
+
+@pytest.mark.parametrize("args, message", [
+    (["train.py", "walk", "--config", "no/such.json"], "config file not found: no/such.json"),
+    (["eval.py", "walk", "--checkpoint", "no/such/dir"], "no checkpoint at no/such/dir"),
+])
+def test_cli_bad_input_is_one_line_not_a_traceback(args, message):
+  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  done = subprocess.run([sys.executable, *args], cwd=root, capture_output=True, text=True)
+  assert done.returncode == 2
+  assert message in done.stderr and "Traceback" not in done.stderr
