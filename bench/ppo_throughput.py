@@ -62,7 +62,7 @@ def main(argv=None):
   raw = calls * unroll * int(p.num_envs) / (time.perf_counter() - t0)
 
   # PPO on the same env: time the last epoch.
-  per_epoch = int(p.batch_size) * unroll * int(p.num_minibatches)
+  per_epoch = training.env_steps_per_update(p)
   stamps = []
   ppo.train(environment=env, num_timesteps=args.epochs * per_epoch, num_evals=args.epochs + 1,
             run_evals=False, seed=0, progress_fn=lambda s, m: stamps.append((s, time.perf_counter())),

@@ -6,9 +6,8 @@ from typing import Callable
 
 
 def run(main: Callable[[], int]) -> int:
-  from mjx_setup.checkpoints import CheckpointError
   try:
     return main()
-  except (ValueError, FileNotFoundError, FileExistsError, CheckpointError) as e:
+  except (ValueError, FileNotFoundError, FileExistsError) as e:  # CheckpointError is a ValueError
     print(f"error: {e}", file=sys.stderr)
     return 2

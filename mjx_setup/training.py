@@ -125,9 +125,14 @@ def plot_curve(csv_path: pathlib.Path, png: pathlib.Path):
   plt.close(fig)
 
 
+def env_steps_per_update(p: ml_collections.ConfigDict) -> int:
+  """Env steps one Brax PPO training step collects."""
+  return int(p.batch_size) * int(p.unroll_length) * int(p.num_minibatches)
+
+
 def planned_steps(num_timesteps: int, p: ml_collections.ConfigDict) -> int:
   """Env steps Brax's ppo.train will run for `num_timesteps`: it rounds up to whole epochs."""
-  per_update = int(p.batch_size) * int(p.unroll_length) * int(p.num_minibatches)
+  per_update = env_steps_per_update(p)
   evals = max(int(p.num_evals) - 1, 1)
   return evals * math.ceil(num_timesteps / (evals * per_update)) * per_update
 
