@@ -23,25 +23,36 @@ def parse_args(argv=None):
                  help="policy steps per episode (default: the run's episode_length)")
   p.add_argument("--seed", type=int, default=123, help="PRNG seed of the starts and terrains")
   p.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
+  p.add_argument("--gif", type=pathlib.Path, default=None,
+                 help="also write an animated GIF of the first episode here (needs OpenGL: OSMesa/EGL)")
   p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
   return p.parse_args(argv)
 
 
 def main(argv=None):
   args = parse_args(argv)
+  if args.gif:   # before MuJoCo is imported: its offscreen renderer picks the GL backend then
+    import os
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
   import jax
   from mjx_setup import env as env_lib
-  from mjx_setup import evaluate, training
+  from mjx_setup import evaluate, reference, training
 
   policy, cfg, manifest = training.load_policy(args.checkpoint, deterministic=not args.stochastic)
-  env = env_lib.BipedEnv(cfg.env)
+  env = env_lib.BipedEnv(training.eval_env_config(cfg.env))   # no guided assistance
   horizon = args.horizon or int(cfg.ppo.episode_length)
-  result = evaluate.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes,
-                            horizon).summary()
+  episodes = evaluate.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon)
+  result = episodes.summary()
+  if args.gif:
+    from mjx_setup import render
+    frames = render.episode_gif(env.grid, episodes.heights, episodes.trajectory, args.gif)
+    print(f"wrote {args.gif} ({frames} frames of episode 0)")
   result.update(checkpoint=str(args.checkpoint), env_steps=manifest.get("env_steps"),
-                terrain=cfg.env.terrain)
+                terrain=cfg.env.terrain,
+                reference_speed=round(reference.speed(cfg.env.reference), 3))
   print(f"{args.kind} on {cfg.env.terrain}: Success {result['success']:.1f}%  "
-        f"Distance {result['distance']:.1f}%  ({args.episodes} episodes, {horizon} steps)")
+        f"Distance {result['distance']:.1f}%  mean speed {result['mean_speed']:.2f} m/s "
+        f"(reference {result['reference_speed']:.2f})  ({args.episodes} episodes, {horizon} steps)")
   if args.json:
     print(json.dumps(result))
   return 0

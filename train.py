@@ -33,7 +33,10 @@ def parse_args(argv=None):
   p.add_argument("--checkpoint-minutes", type=float, default=None,
                  help="wall-clock minutes between checkpoints (one is also written at the end)")
   p.add_argument("--no-depth", action="store_true",
-                 help="do not render the depth image (the state-only networks do not read it)")
+                 help="do not render the depth image (the networks then see a blank image)")
+  p.add_argument("--assist", type=float, default=None,
+                 help="starting guided-assistance level in [0, 1] (walk default 1; 0 = none); it "
+                      "fades per env as episodes succeed")
   p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
   return p.parse_args(argv)
 
@@ -52,6 +55,10 @@ def main(argv=None):
     cfg.checkpoint_minutes = args.checkpoint_minutes
   if args.no_depth:
     cfg.env.depth = "off"
+  if args.assist is not None:
+    if not 0.0 <= args.assist <= 1.0:
+      raise ValueError(f"--assist must be in [0, 1], got {args.assist}")
+    cfg.env.assist.level = args.assist
   if args.print_config:
     print(cfg.to_json(indent=2))
     return 0

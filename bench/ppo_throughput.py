@@ -1,6 +1,7 @@
 """Training throughput, side by side in one run (a benchmark, not a test).
 
-  * raw: env steps/s of the training env (env.wrap: vmap, batched 20 Hz depth, auto-reset) stepped
+  * raw: env steps/s of the training env (env.wrap: vmap, batched 20 Hz depth, guided assistance,
+    auto-reset) stepped
     with random actions and no learning;
   * ppo: env steps/s of brax...ppo.train on the same env and config, after compilation (the time
     between its last two progress callbacks, evaluations off).
@@ -64,9 +65,13 @@ def main(argv=None):
   # PPO on the same env: time the last epoch.
   per_epoch = training.env_steps_per_update(p)
   stamps = []
+
+  def on_progress(step, metrics):   # epoch ends only, not the training-episode metric logs
+    if not any(k.startswith("episode/") for k in metrics):
+      stamps.append((step, time.perf_counter()))
+
   ppo.train(environment=env, num_timesteps=args.epochs * per_epoch, num_evals=args.epochs + 1,
-            run_evals=False, seed=0, progress_fn=lambda s, m: stamps.append((s, time.perf_counter())),
-            **training.ppo_kwargs(cfg))
+            run_evals=False, seed=0, progress_fn=on_progress, **training.ppo_kwargs(cfg))
   (s1, t1), (s2, t2) = stamps[-2], stamps[-1]
   ppo_sps = (s2 - s1) / (t2 - t1)
   result = {"num_envs": int(p.num_envs), "depth": cfg.env.depth, "raw_env_steps_per_s": round(raw, 1),

@@ -25,8 +25,10 @@ from brax.envs.wrappers import training as brax_training
 from flax import struct
 from mujoco import mjx
 
+from mjx_setup import assist as assist_lib
 from mjx_setup import depth as depth_lib
 from mjx_setup import oracle as oracle_lib
+from mjx_setup import reference as reference_lib
 from mjx_setup import rewards as rewards_lib
 from mjx_setup import robot
 from mjx_setup import robot_state
@@ -51,6 +53,8 @@ def default_config() -> ml_collections.ConfigDict:
       camera=ml_collections.ConfigDict(dict(samples=depth_lib.DEFAULT_CAMERA.samples,
                                             bisections=depth_lib.DEFAULT_CAMERA.bisections)),
       reward=ml_collections.ConfigDict(dict(name="progress", params=rewards_lib.progress_params())),
+      reference=reference_lib.default_params(),   # the expert motion (reward and assistance)
+      assist=assist_lib.default_params(),          # guided assistance; level 0 = off
   ))
 
 
@@ -62,6 +66,7 @@ class SimState:
   swing: jax.Array          # (2,) one-hot swing foot (right, left)
   start_x: jax.Array        # ()
   physics_steps: jax.Array  # () int, since the episode started
+  phase: jax.Array          # () expert-motion gait phase in [0, 1) (reference.py)
 
 
 def _check_config(config):
@@ -91,6 +96,8 @@ class BipedEnv(Env):
     self._reward_fn = rewards_lib.get(config.reward.name)[0]
     self._sequence = config.terrain == terrain_lib.SEQUENCE
     self._kind = None if self._sequence else terrain_lib.terrain_code(config.terrain)
+    self._gear = jnp.asarray(self.mj_model.actuator_gear[:, 0], jnp.float32)
+    self._ref_speed = reference_lib.speed(config.reference)
     data = mujoco.MjData(self.mj_model)
     self._data0 = mjx.put_data(self.mj_model, data)
 
@@ -143,12 +150,13 @@ class BipedEnv(Env):
     data = mjx.forward(self._model_for(terrain), data)
     contacts = self._contacts(data)
     sim = SimState(data=data, terrain=terrain, contacts=contacts,
-                   swing=jnp.array([1.0, 0.0]), start_x=x, physics_steps=jnp.zeros((), jnp.int32))
+                   swing=jnp.array([1.0, 0.0]), start_x=x, physics_steps=jnp.zeros((), jnp.int32),
+                   phase=jnp.zeros(()))
     vec = self._robot_state(sim, contacts)
     obs = {"state": vec, "pixels/depth": self._depth_or_blank(sim)}
-    _, terms = self._reward(vec, vec, jnp.zeros(self.action_size), x, x, jnp.array(False))
+    _, terms = self._reward(vec, vec, jnp.zeros(self.action_size), x, x, jnp.array(False), sim.phase)
     metrics = {"progress": jnp.zeros(()), "success": jnp.zeros(()), "fell": jnp.zeros(()),
-               **{f"reward/{k}": jnp.zeros(()) for k in terms}}
+               "assist_per_step": jnp.zeros(()), **{f"reward/{k}": jnp.zeros(()) for k in terms}}
     return State(pipeline_state=sim, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
                  metrics=metrics, info={})
 
@@ -158,20 +166,30 @@ class BipedEnv(Env):
     sim: SimState = state.pipeline_state
     model = self._model_for(sim.terrain)
     ctrl = jnp.clip(action, -1.0, 1.0)
+    # Guided assistance: 0 unless an AssistWrapper set a level.
+    level = state.info.get("assist", jnp.zeros(()))
+    ref_joints = reference_lib.joint_targets(sim.phase, self.config.reference)
+    terrain_z = sim.data.qpos[2] - state.obs["state"][robot_state.SLICES["height"]]
 
     def physics(data, _):
-      return mjx.step(model, data.replace(ctrl=ctrl)), None
+      qfrc = level * assist_lib.forces(
+          data.qpos, data.qvel, data.qpos[2] - terrain_z, ref_joints, self._ref_speed,
+          self.config.reference.base_height, self._gear, self.idx, self.config.assist)
+      return mjx.step(model, data.replace(ctrl=ctrl, qfrc_applied=qfrc)), None
 
     data, _ = jax.lax.scan(physics, sim.data, None, length=self.config.substeps)
+    data = data.replace(qfrc_applied=jnp.zeros_like(data.qfrc_applied))
     contacts = self._contacts(data)
     swing = robot_state.update_swing(sim.swing, contacts, sim.contacts)
-    new = sim.replace(data=data, contacts=contacts, swing=swing,
+    phase = reference_lib.advance(sim.phase, self.dt, self.config.reference,
+                                  jnp.any(swing != sim.swing), swing)
+    new = sim.replace(data=data, contacts=contacts, swing=swing, phase=phase,
                       physics_steps=sim.physics_steps + self.config.substeps)
     vec = self._robot_state(new, sim.contacts)
-    fell = self._fell(vec)
+    fell = self.fell(vec)
     x, prev_x = data.qpos[0], sim.data.qpos[0]
     success = (x >= sim.terrain.goal_x) & ~fell
-    reward, terms = self._reward(vec, state.obs["state"], ctrl, x, prev_x, fell)
+    reward, terms = self._reward(vec, state.obs["state"], ctrl, x, prev_x, fell, phase)
     depth = state.obs["pixels/depth"]
     if self.config.depth == "inline":
       depth = jax.lax.cond(new.physics_steps % DEPTH_EVERY == 0,
@@ -179,7 +197,8 @@ class BipedEnv(Env):
     obs = {"state": vec, "pixels/depth": depth}
     # Update, not replace: wrappers (Brax's EvalWrapper) add their own metric keys.
     metrics = {**state.metrics, "progress": x - prev_x, "success": success.astype(jnp.float32),
-               "fell": fell.astype(jnp.float32), **{f"reward/{k}": v for k, v in terms.items()}}
+               "fell": fell.astype(jnp.float32), "assist_per_step": level * jnp.ones(()),
+               **{f"reward/{k}": v for k, v in terms.items()}}
     done = (fell | success).astype(jnp.float32)
     return state.replace(pipeline_state=new, obs=obs, reward=reward, done=done, metrics=metrics)
 
@@ -195,15 +214,17 @@ class BipedEnv(Env):
     return robot_state.build(sim.data.qpos, sim.data.qvel, sim.contacts, prev_contacts, sim.swing,
                              sim.terrain.heights, self.grid, self.idx)
 
-  def _fell(self, vec):
+  def fell(self, vec):
+    """The fall test on a 51-d state: base too low above the terrain, or tilted too far."""
     s = robot_state.SLICES
     return ((vec[s["height"]] < self.config.min_height)
             | (jnp.abs(vec[s["pitch"]]) > self.config.max_tilt)
             | (jnp.abs(vec[s["roll"]]) > self.config.max_tilt))
 
-  def _reward(self, vec, prev_vec, action, x, prev_x, fell):
-    inputs = rewards_lib.RewardInputs(state=vec, prev_state=prev_vec, action=action, base_x=x,
-                                      prev_base_x=prev_x, dt=self.dt, fell=fell)
+  def _reward(self, vec, prev_vec, action, x, prev_x, fell, phase):
+    inputs = rewards_lib.RewardInputs(
+        state=vec, prev_state=prev_vec, action=action, base_x=x, prev_base_x=prev_x, dt=self.dt,
+        fell=fell, ref_joints=reference_lib.joint_targets(phase, self.config.reference))
     return self._reward_fn(inputs, self.config.reward.params)
 
   def render_depth(self, sim: SimState) -> jax.Array:
@@ -252,6 +273,8 @@ def wrap(env: BipedEnv, episode_length: int = 1000, action_repeat: int = 1,
   if env.config.depth == "external":
     wrapped = BatchedDepthWrapper(wrapped)
   wrapped = brax_training.EpisodeWrapper(wrapped, episode_length, action_repeat)
+  if env.config.assist.level > 0:
+    wrapped = assist_lib.AssistWrapper(wrapped)
   return brax_training.AutoResetWrapper(wrapped)
 
 

@@ -20,6 +20,8 @@ class Episodes(NamedTuple):
   fell: np.ndarray       # (N,) bool
   steps: np.ndarray      # (N,) policy steps until done (or the horizon)
   speed: np.ndarray      # (N,) mean forward speed (m/s) while running
+  trajectory: np.ndarray  # (steps of episode 0, nq): its qpos per policy step, for rendering
+  heights: np.ndarray     # (nrow, ncol): episode 0's terrain
 
   def summary(self) -> dict:
     return {"episodes": int(self.success.shape[0]),
@@ -27,6 +29,11 @@ class Episodes(NamedTuple):
             "distance": round(100.0 * float(self.distance.mean()), 1),
             "fell": round(100.0 * float(self.fell.mean()), 1),
             "mean_speed": round(float(self.speed.mean()), 3)}
+
+
+def start_keys(key: jax.Array, episodes: int) -> jax.Array:
+  """The per-episode reset keys of `rollout(key, episodes)` (replays use them for the same starts)."""
+  return jax.random.split(jax.random.split(key)[0], episodes)
 
 
 def rollout(env: env_lib.BipedEnv, policy: Callable, key: jax.Array, episodes: int,
@@ -42,8 +49,8 @@ def rollout(env: env_lib.BipedEnv, policy: Callable, key: jax.Array, episodes: i
 
   @jax.jit
   def run(key):
-    k_reset, k_act = jax.random.split(key)
-    state = wrapped.reset(jax.random.split(k_reset, episodes))
+    k_act = jax.random.split(key)[1]
+    state = wrapped.reset(start_keys(key, episodes))
     start_x = state.pipeline_state.start_x
     goal_x = state.pipeline_state.terrain.goal_x
 
@@ -56,15 +63,18 @@ def rollout(env: env_lib.BipedEnv, policy: Callable, key: jax.Array, episodes: i
                          nxt, state)
       x = nxt.pipeline_state.data.qpos[:, 0]
       done = nxt.done > 0
-      return (nxt, alive & ~done, steps + alive, jnp.where(alive, jnp.maximum(x_max, x), x_max)), None
+      carry = (nxt, alive & ~done, steps + alive, jnp.where(alive, jnp.maximum(x_max, x), x_max))
+      return carry, nxt.pipeline_state.data.qpos[0]
 
     init = (state, jnp.ones(episodes, bool), jnp.zeros(episodes, jnp.int32), start_x)
-    (state, alive, steps, x_max), _ = jax.lax.scan(body, init, jax.random.split(k_act, horizon))
+    (state, alive, steps, x_max), qpos0 = jax.lax.scan(body, init, jax.random.split(k_act, horizon))
     success = state.metrics["success"] > 0
     fell = state.metrics["fell"] > 0
     distance = jnp.clip((x_max - start_x) / (goal_x - start_x), 0.0, 1.0)
     x_end = state.pipeline_state.data.qpos[:, 0]
     speed = (x_end - start_x) / jnp.maximum(steps, 1) / env.dt
-    return success, distance, fell, steps, speed
+    return success, distance, fell, steps, speed, qpos0, state.pipeline_state.terrain.heights[0]
 
-  return Episodes(*[np.asarray(a) for a in run(key)])
+  out = [np.asarray(a) for a in run(key)]
+  out[5] = out[5][:max(int(out[3][0]), 1)]   # episode 0 until its end
+  return Episodes(*out)

@@ -54,6 +54,27 @@ def save_png(image, path):
   Image.fromarray(np.asarray(image)).save(path)
 
 
+def episode_gif(grid: terrain_lib.GridSpec, heights, trajectory, path, every: int = 3,
+                size=(320, 480), dt: float = 1.0 / 60.0):
+  """An animated GIF of one episode (`trajectory`: qpos per policy step), camera following the base."""
+  from PIL import Image
+  model = robot.load_model(grid)
+  robot.set_heights(model, np.asarray(heights), grid)
+  data = mujoco.MjData(model)
+  camera = mujoco.MjvCamera()
+  camera.distance, camera.azimuth, camera.elevation = 3.5, 60.0, -15.0
+  frames = []
+  with mujoco.Renderer(model, height=size[0], width=size[1]) as renderer:
+    for qpos in np.asarray(trajectory)[::every]:
+      data.qpos[:] = qpos
+      mujoco.mj_forward(model, data)
+      camera.lookat[:] = [qpos[0] + 0.3, qpos[1], qpos[2] - 0.4]
+      renderer.update_scene(data, camera)
+      frames.append(Image.fromarray(renderer.render()))
+  frames[0].save(path, save_all=True, append_images=frames[1:], duration=int(1000 * every * dt), loop=0)
+  return len(frames)
+
+
 def render(terrain: str, out: pathlib.Path, seed: int = 0, difficulty: float = 1.0,
            before: float = 0.6, artifact: int = 0):
   """Writes <terrain>_overview.png, <terrain>_robot.png and <terrain>_depth.png under `out`."""

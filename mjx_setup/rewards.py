@@ -11,6 +11,9 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
+from mjx_setup import reference
+from mjx_setup import robot_state
+
 
 class RewardInputs(NamedTuple):
   state: jax.Array        # (51,) robot state after the step
@@ -20,6 +23,7 @@ class RewardInputs(NamedTuple):
   prev_base_x: jax.Array  # () base x before the step
   dt: float               # control period (s)
   fell: jax.Array         # () bool, the step ended in a fall
+  ref_joints: jax.Array   # (12,) the expert motion's joint angles now (reference.joint_targets)
 
 
 RewardFn = Callable[[RewardInputs, ml_collections.ConfigDict], Tuple[jax.Array, Dict[str, jax.Array]]]
@@ -45,8 +49,53 @@ def progress(inputs: RewardInputs, params) -> Tuple[jax.Array, Dict[str, jax.Arr
   return sum(terms.values()), terms
 
 
+def walk_params() -> ml_collections.ConfigDict:
+  ref = reference.default_params()
+  return ml_collections.ConfigDict(dict(
+      pose=0.5,            # follow the expert motion: exp(-pose_scale * sum of squared joint errors)
+      pose_scale=2.0,      #   DeepMimic's pose term; 0.35 rad RMS error halves it
+      forward=1.0,         # world-x progress speed / reference speed, capped at 1: the task itself
+      speed=reference.speed(ref),
+      velocity=0.3,        # exp(-((v - speed) / velocity_tol)^2): walk at the reference pace, no faster
+      velocity_tol=0.25,   #   m/s
+      upright=0.2,         # exp(-(pitch^2 + roll^2) / upright_tol^2): the torso stays level
+      upright_tol=0.15,    #   rad
+      height=0.2,          # exp(-((h - base_height) / height_tol)^2): no crouching walk
+      base_height=ref.base_height,
+      height_tol=0.05,     #   m
+      alive=0.2,           # per step not fallen: falling forfeits all later rewards too
+      effort=0.02,         # mean squared normalised torque: smooth, cheap motion
+      lateral=0.1,         # |sideways speed| (m/s): walk straight along the heading
+      yaw_rate=0.05,       # |yaw rate| (rad/s): hold the start heading (the state has no yaw)
+  ))
+
+
+def walk(inputs: RewardInputs, params) -> Tuple[jax.Array, Dict[str, jax.Array]]:
+  """The walk policy's reward: expert-motion tracking + progress + posture - effort (issue 3)."""
+  s = robot_state.SLICES
+  state = inputs.state
+  progress_speed = (inputs.base_x - inputs.prev_base_x) / inputs.dt
+  vx, vy = state[s["lin_vel"]][0], state[s["lin_vel"]][1]
+  pose_error = jnp.sum(jnp.square(state[s["joint_pos"]] - inputs.ref_joints))
+  tilt = jnp.square(state[s["pitch"]]) + jnp.square(state[s["roll"]])
+  terms = dict(
+      pose=params.pose * jnp.exp(-params.pose_scale * pose_error),
+      forward=params.forward * jnp.minimum(progress_speed / params.speed, 1.0),
+      velocity=params.velocity * jnp.exp(-jnp.square((vx - params.speed) / params.velocity_tol)),
+      upright=params.upright * jnp.exp(-tilt / params.upright_tol ** 2),
+      height=params.height * jnp.exp(-jnp.square((state[s["height"]] - params.base_height)
+                                                 / params.height_tol)),
+      alive=params.alive * (1.0 - inputs.fell.astype(jnp.float32)),
+      effort=-params.effort * jnp.mean(jnp.square(inputs.action)),
+      lateral=-params.lateral * jnp.abs(vy),
+      yaw_rate=-params.yaw_rate * jnp.abs(state[s["ang_vel"]][2]),
+  )
+  return sum(terms.values()), terms
+
+
 REWARDS: Dict[str, Tuple[RewardFn, Callable[[], ml_collections.ConfigDict]]] = {
     "progress": (progress, progress_params),
+    "walk": (walk, walk_params),
 }
 
 

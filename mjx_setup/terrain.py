@@ -101,10 +101,17 @@ class GridSpec:
 
 SINGLE_GRID = GridSpec()
 SEQUENCE_GRID = GridSpec(length=37.0)
+# Flat walking: the goal is WALK_DISTANCE past ARTIFACT_X0 (10-12.2 m from the paper's starts), and
+# the field is wide because the state has no yaw: a walker keeps its start heading (|yaw| <= 0.3),
+# drifting up to 3.7 m sideways over 12 m.
+WALK_DISTANCE = 10.0
+WALK_GRID = GridSpec(length=17.0, width=10.0)
 
 
 def grid_for(terrain: str) -> GridSpec:
-  return SEQUENCE_GRID if terrain == SEQUENCE else SINGLE_GRID
+  if terrain == SEQUENCE:
+    return SEQUENCE_GRID
+  return WALK_GRID if terrain == TERRAIN_NAMES[FLAT] else SINGLE_GRID
 
 
 @struct.dataclass
@@ -232,7 +239,10 @@ def make_single(key, kind, difficulty, grid: GridSpec = SINGLE_GRID) -> Terrain:
   if not isinstance(kind, jax.core.Tracer) and int(kind) not in range(len(TERRAIN_NAMES)):
     raise ValueError(f"unknown terrain code {kind!r}; expected 0..{len(TERRAIN_NAMES) - 1}")
   _check_fits(grid, 1)
-  return _build(key, [jnp.asarray(kind, jnp.int32)], difficulty, grid)
+  kind = jnp.asarray(kind, jnp.int32)
+  terrain = _build(key, [kind], difficulty, grid)
+  goal_x = jnp.where(kind == FLAT, ARTIFACT_X0 + WALK_DISTANCE, terrain.goal_x)
+  return terrain.replace(goal_x=goal_x.astype(terrain.goal_x.dtype))
 
 
 def make_sequence(key, difficulty, grid: GridSpec = SEQUENCE_GRID,
@@ -252,7 +262,7 @@ def make(key, terrain: str, difficulty, grid: GridSpec | None = None) -> Terrain
   """Terrain by name: one of TERRAIN_NAMES or "sequence"."""
   if terrain == SEQUENCE:
     return make_sequence(key, difficulty, grid or SEQUENCE_GRID)
-  return make_single(key, terrain_code(terrain), difficulty, grid or SINGLE_GRID)
+  return make_single(key, terrain_code(terrain), difficulty, grid or grid_for(terrain))
 
 
 def _check_fits(grid: GridSpec, slots: int):

@@ -9,10 +9,10 @@ to an uninterrupted one.
 from __future__ import annotations
 
 import csv
-import functools
 import json
 import math
 import pathlib
+import shutil
 import time
 from typing import Optional
 
@@ -23,6 +23,8 @@ from brax.training.agents.ppo import train as ppo
 
 from mjx_setup import checkpoints
 from mjx_setup import env as env_lib
+from mjx_setup import networks
+from mjx_setup import rewards as rewards_lib
 
 LATEST = "latest"
 
@@ -49,76 +51,122 @@ def ppo_config() -> ml_collections.ConfigDict:
       num_eval_envs=128,
       policy_hidden=(128, 128, 128),
       value_hidden=(256, 256, 256),
+      depth_pool=4,                 # depth encoder: 4x4 average pooling (networks.py says why)
+      depth_features=32,
+      training_metrics_steps=200_000,   # env steps between training-episode metric logs
       seed=0,
   ))
 
 
 def run_config(kind: str = "walk") -> ml_collections.ConfigDict:
   env = env_lib.default_config()
-  env.terrain = "flat" if kind == "walk" else env.terrain
   env.depth = "external"
-  return ml_collections.ConfigDict(dict(kind=kind, env=env, ppo=ppo_config(),
-                                        checkpoint_minutes=10.0))
+  ppo_cfg = ppo_config()
+  if kind == "walk":
+    # The paper's walk policy: flat ground, following the expert motion; guided assistance starts
+    # at full strength and fades per env as episodes succeed (assist.py).
+    env.terrain = "flat"
+    env.reward = ml_collections.ConfigDict(dict(name="walk", params=rewards_lib.walk_params()))
+    env.assist.level = 1.0
+    ppo_cfg.episode_length = 1200     # 20 s: 10-12.2 m at >= 0.6 m/s
+    ppo_cfg.num_eval_envs = 64
+    ppo_cfg.num_evals = 41
+  return ml_collections.ConfigDict(dict(
+      kind=kind, env=env, ppo=ppo_cfg, checkpoint_minutes=10.0,
+      # First (deterministic, unassisted) Brax eval at or above this success rate is recorded in
+      # the manifest as time_to_criterion: issue 3's "time to walk".
+      success_criterion=0.95))
 
 
 def network_factory(cfg: ml_collections.ConfigDict):
-  return functools.partial(ppo_networks.make_ppo_networks, policy_obs_key="state",
-                           value_obs_key="state", policy_hidden_layer_sizes=tuple(cfg.policy_hidden),
-                           value_hidden_layer_sizes=tuple(cfg.value_hidden))
+  return networks.factory(cfg.policy_hidden, cfg.value_hidden, cfg.depth_pool, cfg.depth_features)
+
+
+def eval_env_config(env_cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
+  """The env a policy is judged on: the training env without assistance."""
+  cfg = env_cfg.copy_and_resolve_references()
+  cfg.assist.level = 0.0
+  return cfg
+
+
+EVAL_CSV, TRAINING_CSV = "metrics.csv", "training.csv"
 
 
 class RunLogger:
-  """CSV + TensorBoard + tqdm progress bar; the curve PNG is drawn from the CSV."""
+  """CSV + TensorBoard + tqdm progress bar; the curve PNG is drawn from the CSVs.
+
+  Brax reports two kinds of rows: evaluations (keys "eval/...", the unassisted eval env) go to
+  metrics.csv, training-episode means (keys "episode/...", with the assistance level) to
+  training.csv.
+  """
 
   def __init__(self, out: pathlib.Path, total_steps: int, start_step: int, show_bar: bool = True):
     from tensorboardX import SummaryWriter
     from tqdm import tqdm
     self.out = out
-    self.csv_path = out / "metrics.csv"
     self.writer = SummaryWriter(str(out / "tb"))
     self.bar = tqdm(total=total_steps, initial=start_step, unit="step", dynamic_ncols=True,
                     disable=not show_bar)
-    self.last = (time.time(), start_step)
+    self.postfix = {}
 
   def log(self, step: int, metrics: dict, wall: float):
     row = {"step": step, "wall_s": round(wall, 1)}
     row.update({k: float(v) for k, v in metrics.items() if jax.numpy.ndim(v) == 0})
-    new = not self.csv_path.exists()
-    with self.csv_path.open("a", newline="") as f:
-      writer = csv.DictWriter(f, fieldnames=list(row), extrasaction="ignore")
+    is_eval = any(k.startswith("eval/") for k in row)
+    csv_path = self.out / (EVAL_CSV if is_eval else TRAINING_CSV)
+    new = not csv_path.exists()
+    # Columns are fixed by a file's first row (Brax's key sets vary: the first eval has no
+    # eval/walltime); later extra keys go to TensorBoard only.
+    fields = list(row) if new else next(csv.reader(csv_path.open()))
+    with csv_path.open("a", newline="") as f:
+      writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
       if new:
         writer.writeheader()
       writer.writerow(row)
     for k, v in row.items():
       if k != "step":
         self.writer.add_scalar(k, v, step)
-    now = time.time()
-    rate = (step - self.last[1]) / max(now - self.last[0], 1e-9)
-    self.last = (now, step)
+    if is_eval:
+      self.postfix.update(eval_reward=f"{row.get('eval/episode_reward', math.nan):.1f}",
+                          eval_success=f"{row.get('eval/episode_success', math.nan):.2f}")
+    else:
+      self.postfix.update(steps_per_s=f"{row.get('episode/sps', math.nan):,.0f}",
+                          assist=f"{row.get('episode/assist_per_step', math.nan):.2f}")
     self.bar.update(step - self.bar.n)
-    self.bar.set_postfix(steps_per_s=f"{rate:,.0f}", reward=f"{row.get('eval/episode_reward', math.nan):.1f}",
-                         success=f"{row.get('eval/episode_success', math.nan):.2f}")
+    self.bar.set_postfix(self.postfix)
 
   def close(self):
     self.bar.close()
     self.writer.close()
-    plot_curve(self.csv_path, self.out / "learning_curve.png")
+    plot_curves(self.out, self.out / "learning_curve.png")
 
 
-def plot_curve(csv_path: pathlib.Path, png: pathlib.Path):
+CURVES = ((EVAL_CSV, "eval/episode_reward", "eval reward (unassisted)"),
+          (EVAL_CSV, "eval/episode_success", "eval success (unassisted)"),
+          (TRAINING_CSV, "episode/success", "training success (assisted)"),
+          (TRAINING_CSV, "episode/assist_per_step", "assistance level"))
+
+
+def plot_curves(run_dir: pathlib.Path, png: pathlib.Path):
+  """Learning curves of a run directory's CSVs (the panels whose data exist)."""
   import matplotlib
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
-  with csv_path.open() as f:
-    rows = list(csv.DictReader(f))
-  if not rows:
+  tables = {}
+  for name in {c[0] for c in CURVES}:
+    path = pathlib.Path(run_dir) / name
+    if path.exists():
+      with path.open() as f:
+        tables[name] = list(csv.DictReader(f))
+  panels = [c for c in CURVES if tables.get(c[0]) and c[1] in tables[c[0]][0]]
+  if not panels:
     return
-  steps = [float(r["step"]) for r in rows]
-  fig, axes = plt.subplots(1, 2, figsize=(9, 3.2), dpi=110)
-  for ax, key in zip(axes, ("eval/episode_reward", "eval/episode_success")):
-    ax.plot(steps, [float(r.get(key) or math.nan) for r in rows])
+  fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.2), dpi=110, squeeze=False)
+  for ax, (name, key, title) in zip(axes[0], panels):
+    rows = tables[name]
+    ax.plot([float(r["step"]) for r in rows], [float(r.get(key) or math.nan) for r in rows])
     ax.set_xlabel("env steps")
-    ax.set_title(key)
+    ax.set_title(title)
     ax.grid(alpha=0.3)
   fig.tight_layout()
   fig.savefig(png)
@@ -149,7 +197,8 @@ def ppo_kwargs(cfg: ml_collections.ConfigDict) -> dict:
       gae_lambda=float(p.gae_lambda), clipping_epsilon=float(p.clipping_epsilon),
       reward_scaling=float(p.reward_scaling), max_grad_norm=p.max_grad_norm,
       normalize_observations=bool(p.normalize_observations), network_factory=network_factory(p),
-      wrap_env_fn=env_lib.wrap)
+      wrap_env_fn=env_lib.wrap, deterministic_eval=True, log_training_metrics=True,
+      training_metrics_steps=int(p.training_metrics_steps))
 
 
 def initial_params(cfg: ml_collections.ConfigDict, env=None):
@@ -169,26 +218,39 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
   latest = out / LATEST
   if latest.exists() and not resume:
     raise FileExistsError(f"{out} already holds a run ({latest}); pass --resume or another --out")
-  env = env_lib.BipedEnv(cfg.env)
   start_step, start_wall, restore = 0, 0.0, None
   if resume:
     manifest = checkpoints.read_manifest(latest)
     start_step, start_wall = int(manifest["env_steps"]), float(manifest["wall_clock_s"])
+    # Assistance continues from the last logged mean level (Brax does not hand back env state).
+    cfg.env.assist.level = min(cfg.env.assist.level,
+                               manifest.get("training_metrics", {}).get("episode/assist_per_step", 1.0))
+  env = env_lib.BipedEnv(cfg.env)
+  if resume:
     restore = checkpoints.load(latest, like=initial_params(cfg, env))
   remaining = int(cfg.ppo.num_timesteps) - start_step
   if remaining <= 0:
     raise ValueError(f"{latest} already has {start_step} >= num_timesteps={cfg.ppo.num_timesteps} steps")
   out.mkdir(parents=True, exist_ok=True)
+  if not resume:   # logs of a run stopped before its first checkpoint
+    for stale in (EVAL_CSV, TRAINING_CSV, "tb"):
+      path = out / stale
+      if path.is_dir():
+        shutil.rmtree(path)
+      elif path.exists():
+        path.unlink()
   (out / "config.json").write_text(cfg.to_json(indent=2))
 
   logger = RunLogger(out, start_step + planned_steps(remaining, cfg.ppo), start_step, show_bar=progress)
   t0 = time.time()
-  last = dict(save=time.time(), step=0, metrics={})
+  last = dict(save=time.time(), step=0, metrics={}, training_metrics={},
+              time_to_criterion=(manifest.get("time_to_criterion") if resume else None))
 
   def save(params):
     checkpoints.save(latest, params, dict(
         config=cfg.to_dict(), seed=int(cfg.ppo.seed), env_steps=start_step + last["step"],
         wall_clock_s=round(start_wall + time.time() - t0, 1), metrics=last["metrics"],
+        training_metrics=last["training_metrics"], time_to_criterion=last["time_to_criterion"],
         git_revision=checkpoints.git_revision()))
     last["save"] = time.time()
 
@@ -198,12 +260,20 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
       save(params)
 
   def progress_fn(step, metrics):
-    last["metrics"] = {k: float(v) for k, v in metrics.items() if jax.numpy.ndim(v) == 0}
-    logger.log(start_step + int(step), metrics, start_wall + time.time() - t0)
+    scalars = {k: float(v) for k, v in metrics.items() if jax.numpy.ndim(v) == 0}
+    is_eval = any(k.startswith("eval/") for k in scalars)
+    last["metrics" if is_eval else "training_metrics"] = scalars
+    wall = start_wall + time.time() - t0
+    if (is_eval and last["time_to_criterion"] is None
+        and scalars.get("eval/episode_success", 0.0) >= cfg.success_criterion):
+      last["time_to_criterion"] = dict(env_steps=start_step + int(step), wall_clock_s=round(wall, 1),
+                                       eval_success=scalars["eval/episode_success"])
+    logger.log(start_step + int(step), metrics, wall)
 
   # A resumed run draws new PRNG streams (seed + steps done), not a replay of the first ones.
   _, params, _ = ppo.train(
-      environment=env, num_timesteps=remaining, num_evals=int(cfg.ppo.num_evals),
+      environment=env, eval_env=env_lib.BipedEnv(eval_env_config(cfg.env)),
+      num_timesteps=remaining, num_evals=int(cfg.ppo.num_evals),
       seed=int(cfg.ppo.seed) + start_step, restore_params=restore, progress_fn=progress_fn,
       policy_params_fn=policy_params_fn, **ppo_kwargs(cfg))
   save(params)
@@ -237,12 +307,23 @@ def merge_config(cfg: ml_collections.ConfigDict, overrides: dict, prefix: str = 
       cfg[key] = tuple(value) if isinstance(cfg[key], tuple) else value
 
 
-def load_policy(path, deterministic: bool = True):
-  """(policy(obs, key) -> action, run config) from a checkpoint directory written by `train`."""
+def checkpoint_config(path) -> ml_collections.ConfigDict:
+  """The run config stored in a checkpoint's manifest."""
+  return ml_collections.ConfigDict(checkpoints.read_manifest(path)["config"])
+
+
+def load_params(path):
+  """((normalizer, policy, value), run config, manifest) of a checkpoint directory from `train`."""
   manifest = checkpoints.read_manifest(path)
-  cfg = ml_collections.ConfigDict(manifest["config"])
+  cfg = checkpoint_config(path)
   env = env_lib.BipedEnv(cfg.env)
-  params = checkpoints.load(path, like=initial_params(cfg, env))
+  return checkpoints.load(path, like=initial_params(cfg, env)), cfg, manifest
+
+
+def load_policy(path, deterministic: bool = True):
+  """(policy(obs, key) -> action, run config, manifest) from a checkpoint directory of `train`."""
+  params, cfg, manifest = load_params(path)
+  env = env_lib.BipedEnv(cfg.env)
   nets = network_factory(cfg.ppo)(env.observation_size, env.action_size,
                                   preprocess_observations_fn=_normalizer(cfg))
   make_policy = ppo_networks.make_inference_fn(nets)

@@ -1,5 +1,6 @@
 """train.py's pipeline on a tiny run: checkpoint, resume with the step count carried on, eval,
 and clear errors for missing/corrupt/mismatched checkpoints."""
+import csv
 import os
 import shutil
 import signal
@@ -23,6 +24,7 @@ def tiny_config():
   p.num_timesteps, p.num_envs, p.num_eval_envs, p.episode_length = 320, 8, 4, 40
   p.batch_size, p.num_minibatches, p.unroll_length, p.num_updates_per_batch = 8, 2, 5, 1
   p.num_evals, p.policy_hidden, p.value_hidden = 2, (16,), (16,)
+  p.training_metrics_steps = 40
   cfg.checkpoint_minutes = 0.0
   return cfg
 
@@ -42,6 +44,14 @@ def test_run_writes_logs_curve_and_checkpoint(run):
   assert manifest["seed"] == 0
   assert manifest["config"]["ppo"]["num_envs"] == 8 and manifest["git_revision"]
   assert (out / "metrics.csv").read_text().splitlines()[0].startswith("step,wall_s")
+  with (out / "metrics.csv").open() as f:
+    rows = list(csv.DictReader(f))
+  assert len(rows) == cfg.ppo.num_evals
+  for row in rows:   # values under their own column, whatever keys a later eval adds
+    assert None not in row and 0.0 <= float(row["eval/episode_success"]) <= 1.0
+  with (out / "training.csv").open() as f:
+    training_rows = list(csv.DictReader(f))
+  assert training_rows and 0.0 <= float(training_rows[-1]["episode/assist_per_step"]) <= 1.0
   assert (out / "learning_curve.png").stat().st_size > 1000
   assert any((out / "tb").iterdir())
 
@@ -84,7 +94,7 @@ def test_missing_corrupt_and_mismatched_checkpoints_are_named(run, tmp_path):
     checkpoints.load(broken)
   wider = cfg.copy_and_resolve_references()
   wider.ppo.policy_hidden = (32,)
-  with pytest.raises(checkpoints.CheckpointError, match=r"latest/params: policy/params/hidden_0/\w+ has shape \(16,\), the config expects \(32,\)"):
+  with pytest.raises(checkpoints.CheckpointError, match=r"latest/params: policy/params/MLP_0/hidden_0/\w+ has shape \(16,\), the config expects \(32,\)"):
     checkpoints.load(out / "latest", like=training.initial_params(wider))
 
 
@@ -117,6 +127,9 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["train.py", "walk", "--config", "no/such.json"], "config file not found: no/such.json"),
     (["eval.py", "walk", "--checkpoint", "no/such/dir"], "no checkpoint at no/such/dir"),
+    (["-m", "mjx_setup.export", "--checkpoint", "no/such/dir", "--out", "/tmp/x"],
+     "no checkpoint at no/such/dir"),
+    (["-m", "mjx_setup.replay", "--policy", "no/such.npz"], "exported policy not found: no/such.npz"),
 ])
 def test_cli_bad_input_is_one_line_not_a_traceback(args, message):
   root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -1,0 +1,153 @@
+"""Export a trained policy (normaliser + policy network) to plain NumPy `.npz` and to ONNX.
+
+Both compute the deterministic action of `networks.StateDepthMLP` + Brax's tanh-Gaussian head:
+
+  s = (state - mean) / std                       Brax's running mean/std of the "state" key
+  d = 2 * avgpool(depth, pool) - 1, flattened    depth pixels in [0, 1]
+  f = swish(d @ W_depth + b_depth)
+  h = [s, f], then swish(h @ W_i + b_i) for every hidden layer, h @ W_out + b_out last
+  action = tanh(h[:, :action_size])              the mode of the tanh-Gaussian
+
+    python -m mjx_setup.export --checkpoint assets/walk --out exported/walk
+
+writes policy.npz (weights and metadata) and policy.onnx (inputs "state" (N, 51) and "depth"
+(N, 48, 48, 1), output "action" (N, 12)). `NumpyPolicy` runs the .npz with NumPy alone.
+"""
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import numpy as np
+
+NPZ, ONNX = "policy.npz", "policy.onnx"
+
+
+def policy_arrays(normalizer, policy_params, depth_pool: int) -> dict:
+  """The flat arrays of a policy: normaliser, depth encoder, then the MLP layers in order."""
+  p = policy_params["params"]
+  layers = p["MLP_0"]
+  names = sorted(layers, key=lambda n: int(n.split("_")[-1]))
+  arrays = dict(state_mean=np.asarray(normalizer.mean["state"], np.float32),
+                state_std=np.asarray(normalizer.std["state"], np.float32),
+                depth_kernel=np.asarray(p["depth_encoder"]["kernel"], np.float32),
+                depth_bias=np.asarray(p["depth_encoder"]["bias"], np.float32),
+                # tanh-Gaussian head: the last layer gives (loc, scale) per action
+                action_size=np.int64(layers[names[-1]]["kernel"].shape[1] // 2),
+                depth_pool=np.int64(depth_pool),
+                num_layers=np.int64(len(names)))
+  for i, name in enumerate(names):
+    arrays[f"kernel_{i}"] = np.asarray(layers[name]["kernel"], np.float32)
+    arrays[f"bias_{i}"] = np.asarray(layers[name]["bias"], np.float32)
+  return arrays
+
+
+def _swish(x):
+  return x / (1.0 + np.exp(-x))
+
+
+class NumpyPolicy:
+  """The exported policy in NumPy: `policy(state (N, 51), depth (N, 48, 48, 1)) -> (N, 12)`."""
+
+  def __init__(self, path):
+    path = pathlib.Path(path)
+    if not path.is_file():
+      raise FileNotFoundError(f"exported policy not found: {path}")
+    with np.load(path) as f:
+      self.a = {k: f[k] for k in f.files}
+
+  def __call__(self, state, depth):
+    a = self.a
+    state = np.asarray(state, np.float32)
+    depth = np.asarray(depth, np.float32)
+    n, h, w = depth.shape[0], depth.shape[1], depth.shape[2]
+    p = int(a["depth_pool"])
+    pooled = depth[..., 0].reshape(n, h // p, p, w // p, p).mean(axis=(2, 4)).reshape(n, -1)
+    x = np.concatenate([(state - a["state_mean"]) / a["state_std"],
+                        _swish((2.0 * pooled - 1.0) @ a["depth_kernel"] + a["depth_bias"])], axis=-1)
+    layers = int(a["num_layers"])
+    for i in range(layers):
+      x = x @ a[f"kernel_{i}"] + a[f"bias_{i}"]
+      if i < layers - 1:
+        x = _swish(x)
+    return np.tanh(x[:, :int(a["action_size"])])
+
+
+def to_onnx(arrays: dict, depth_shape=(48, 48, 1)):
+  """An onnx.ModelProto computing the same function as NumpyPolicy."""
+  import onnx
+  from onnx import TensorProto, helper, numpy_helper
+
+  inits, nodes = [], []
+
+  def const(name, value):
+    inits.append(numpy_helper.from_array(np.asarray(value), name))
+    return name
+
+  def node(op, inputs, name, **attrs):
+    nodes.append(helper.make_node(op, inputs, [name], name=name, **attrs))
+    return name
+
+  def swish(x, name):
+    return node("Mul", [x, node("Sigmoid", [x], f"{name}_sigmoid")], name)
+
+  p = int(arrays["depth_pool"])
+  s = node("Div", [node("Sub", ["state", const("state_mean", arrays["state_mean"])], "state_centred"),
+                   const("state_std", arrays["state_std"])], "state_normalised")
+  d = node("Transpose", ["depth"], "depth_nchw", perm=[0, 3, 1, 2])
+  d = node("AveragePool", [d], "depth_pooled", kernel_shape=[p, p], strides=[p, p])
+  d = node("Flatten", [d], "depth_flat", axis=1)
+  d = node("Sub", [node("Mul", [d, const("two", np.float32(2.0))], "depth_x2"),
+                   const("one", np.float32(1.0))], "depth_centred")
+  f = swish(node("Gemm", [d, const("depth_kernel", arrays["depth_kernel"]),
+                          const("depth_bias", arrays["depth_bias"])], "depth_dense"), "depth_features")
+  x = node("Concat", [s, f], "features", axis=1)
+  layers = int(arrays["num_layers"])
+  for i in range(layers):
+    x = node("Gemm", [x, const(f"kernel_{i}", arrays[f"kernel_{i}"]),
+                      const(f"bias_{i}", arrays[f"bias_{i}"])], f"dense_{i}")
+    if i < layers - 1:
+      x = swish(x, f"hidden_{i}")
+  n = int(arrays["action_size"])
+  loc = node("Slice", [x, const("starts", np.array([0], np.int64)), const("ends", np.array([n], np.int64)),
+                       const("axes", np.array([1], np.int64))], "loc")
+  node("Tanh", [loc], "action")
+  graph = helper.make_graph(
+      nodes, "mjx_setup_policy",
+      [helper.make_tensor_value_info("state", TensorProto.FLOAT, ["N", arrays["state_mean"].shape[0]]),
+       helper.make_tensor_value_info("depth", TensorProto.FLOAT, ["N", *depth_shape])],
+      [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["N", n])], initializer=inits)
+  model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)],
+                            producer_name="mjx_setup")
+  onnx.checker.check_model(model)
+  return model
+
+
+def export(checkpoint, out) -> dict:
+  """Writes policy.npz and policy.onnx for a training checkpoint; returns their paths."""
+  import onnx
+  from mjx_setup import training
+
+  params, cfg, _ = training.load_params(checkpoint)
+  arrays = policy_arrays(params[0], params[1], int(cfg.ppo.depth_pool))
+  out = pathlib.Path(out)
+  out.mkdir(parents=True, exist_ok=True)
+  np.savez(out / NPZ, **arrays)
+  onnx.save(to_onnx(arrays), str(out / ONNX))
+  return {"npz": str(out / NPZ), "onnx": str(out / ONNX)}
+
+
+def main(argv=None):
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("--checkpoint", required=True, help="a checkpoint directory (e.g. assets/walk)")
+  p.add_argument("--out", required=True, help="directory for policy.npz and policy.onnx")
+  args = p.parse_args(argv)
+  for kind, path in export(args.checkpoint, args.out).items():
+    print(f"wrote {kind}: {path}")
+  return 0
+
+
+if __name__ == "__main__":
+  import sys
+  from mjx_setup import cli
+  sys.exit(cli.run(main))

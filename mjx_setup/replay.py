@@ -1,0 +1,125 @@
+"""Sim-to-sim check: an exported policy (policy.npz, NumPy forward) replayed in native MuJoCo C.
+
+No MJX in the loop: physics is `mujoco.mj_step` on the same MJCF and terrain, the depth image comes
+from `mujoco.mj_multiRay` (depth.reference_distances), contacts from MuJoCo C's `data.contact`.
+The starts are the MJX env's own (its jitted `reset`, same seed gives the same starts as
+`evaluate.rollout`), and an episode ends the same way: a fall, the goal, or the horizon.
+
+    python -m mjx_setup.replay --policy exported/walk/policy.npz --episodes 100 --json
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import sys
+from typing import NamedTuple
+
+import jax
+import mujoco
+import numpy as np
+
+from mjx_setup import depth as depth_lib
+from mjx_setup import env as env_lib
+from mjx_setup import evaluate
+from mjx_setup import export
+from mjx_setup import robot
+from mjx_setup import robot_state
+from mjx_setup import training
+
+
+class Replay(NamedTuple):
+  success: np.ndarray
+  distance: np.ndarray
+  fell: np.ndarray
+  steps: np.ndarray
+  speed: np.ndarray
+
+
+def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int, horizon: int):
+  """Runs `episodes` starts of `env` one after another in MuJoCo C; returns evaluate-like arrays."""
+  if episodes < 1 or horizon < 1:
+    raise ValueError(f"need episodes >= 1 and horizon >= 1, got {episodes}, {horizon}")
+  cfg = env.config
+  model = robot.load_model(env.grid)
+  model.opt.timestep = env_lib.PHYSICS_DT
+  data = mujoco.MjData(model)
+  starts = jax.jit(jax.vmap(env.reset))(evaluate.start_keys(key, episodes))
+  state_fn = jax.jit(functools.partial(robot_state.build, grid=env.grid, idx=env.idx))
+  fell_fn = jax.jit(env.fell)
+  geoms = np.asarray(env.idx.contact_geoms)
+  out = {k: np.zeros(episodes) for k in Replay._fields}
+  for e in range(episodes):
+    sim = jax.tree.map(lambda a: np.asarray(a[e]), starts.pipeline_state)
+    robot.set_heights(model, sim.terrain.heights, env.grid)
+    mujoco.mj_resetData(model, data)
+    data.qpos[:] = sim.data.qpos
+    mujoco.mj_forward(model, data)
+    contacts, swing = _contacts(data, geoms), sim.swing
+    vec = np.asarray(state_fn(data.qpos, data.qvel, contacts, contacts, swing, sim.terrain.heights))
+    depth = _depth(model, data, env)
+    start_x, x_max, steps, done_fell, done_goal = data.qpos[0], data.qpos[0], 0, False, False
+    while steps < horizon:
+      data.ctrl[:] = np.clip(policy(vec[None], depth[None])[0], -1.0, 1.0)
+      for _ in range(cfg.substeps):
+        mujoco.mj_step(model, data)
+      steps += 1
+      prev_contacts, contacts = contacts, _contacts(data, geoms)
+      swing = np.asarray(robot_state.update_swing(swing, contacts, prev_contacts))
+      vec = np.asarray(state_fn(data.qpos, data.qvel, contacts, prev_contacts, swing,
+                                sim.terrain.heights))
+      if (steps * cfg.substeps) % env_lib.DEPTH_EVERY == 0:
+        depth = _depth(model, data, env)
+      x_max = max(x_max, data.qpos[0])
+      done_fell = bool(fell_fn(vec))
+      done_goal = data.qpos[0] >= sim.terrain.goal_x and not done_fell
+      if done_fell or done_goal:
+        break
+    out["success"][e], out["fell"][e], out["steps"][e] = done_goal, done_fell, steps
+    out["distance"][e] = np.clip((x_max - start_x) / (sim.terrain.goal_x - start_x), 0.0, 1.0)
+    out["speed"][e] = (data.qpos[0] - start_x) / max(steps, 1) / env.dt
+  return Replay(**{k: v.astype(bool) if k in ("success", "fell") else v for k, v in out.items()})
+
+
+def _contacts(data, geoms):
+  n = data.ncon
+  return robot_state.contact_flags(data.contact.geom[:n], data.contact.dist[:n], geoms)
+
+
+def _depth(model, data, env):
+  _, _, yaw = robot_state.quat_to_euler(data.qpos[3:7])
+  dist = depth_lib.reference_distances(model, data, data.qpos[0:3].copy(), float(yaw), env.camera)
+  return np.asarray(depth_lib.to_pixels(dist, env.camera), np.float32)[..., None]
+
+
+def summary(r: Replay) -> dict:
+  return {"episodes": int(r.success.shape[0]), "success": round(100.0 * float(r.success.mean()), 1),
+          "distance": round(100.0 * float(r.distance.mean()), 1),
+          "fell": round(100.0 * float(r.fell.mean()), 1), "mean_speed": round(float(r.speed.mean()), 3)}
+
+
+def main(argv=None):
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("--policy", required=True, help="policy.npz written by mjx_setup.export")
+  p.add_argument("--checkpoint", default="assets/walk",
+                 help="the checkpoint it was exported from (for its env config: terrain, starts)")
+  p.add_argument("--episodes", type=int, default=100, help="episodes, run one after another")
+  p.add_argument("--horizon", type=int, default=None, help="policy steps (default: episode_length)")
+  p.add_argument("--seed", type=int, default=123, help="PRNG seed of the starts (as eval.py)")
+  p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
+  args = p.parse_args(argv)
+  policy = export.NumpyPolicy(args.policy)
+  manifest_cfg = training.checkpoint_config(args.checkpoint)
+  env = env_lib.BipedEnv(training.eval_env_config(manifest_cfg.env))
+  horizon = args.horizon or int(manifest_cfg.ppo.episode_length)
+  result = summary(replay(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon))
+  print(f"native MuJoCo C replay on {env.config.terrain}: Success {result['success']:.1f}%  "
+        f"Distance {result['distance']:.1f}%  ({args.episodes} episodes, {horizon} steps)")
+  if args.json:
+    print(json.dumps(result))
+  return 0
+
+
+if __name__ == "__main__":
+  from mjx_setup import cli
+  sys.exit(cli.run(main))

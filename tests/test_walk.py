@@ -1,0 +1,243 @@
+"""The walking pieces: expert motion, walk reward, guided assistance, networks, export."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brax.envs.base import State
+
+from mjx_setup import assist
+from mjx_setup import evaluate
+from mjx_setup import export
+from mjx_setup import networks
+from mjx_setup import reference
+from mjx_setup import rewards
+from mjx_setup import robot
+from mjx_setup import robot_state
+
+REF = reference.default_params()
+
+
+def q_ref(phase):
+  return np.asarray(reference.joint_targets(jnp.asarray(phase, jnp.float32), REF))
+
+
+def test_expert_motion_is_periodic_symmetric_and_keeps_soles_level():
+  np.testing.assert_allclose(q_ref(0.0), q_ref(0.9999), atol=2e-3)
+  j = {name: i for i, name in enumerate(robot.JOINTS)}
+  for phase in np.linspace(0.0, 0.49, 11):
+    right, left = q_ref(phase), q_ref(phase + 0.5)
+    np.testing.assert_allclose(right[:6], left[6:], atol=1e-6)   # left mirrors right half a stride on
+    for side in ("right", "left"):
+      sole_pitch = right[j[f"{side}_hip_y"]] + right[j[f"{side}_knee"]] + right[j[f"{side}_ankle_y"]]
+      assert abs(sole_pitch) < 1e-6
+  mid_swing = q_ref(0.25)
+  assert mid_swing[j["right_knee"]] > mid_swing[j["left_knee"]] + 0.5   # the swing leg folds
+  step = 2 * reference.LEG_LENGTH * np.sin(REF.hip_amplitude)
+  assert reference.speed(REF) == pytest.approx(step / (REF.period / 2))
+
+
+def test_phase_clock_ticks_and_snaps_to_the_new_swing_leg():
+  dt = 1 / 60
+  assert float(reference.advance(0.1, dt, REF, False, jnp.array([1.0, 0.0]))) == pytest.approx(0.1 + dt / REF.period)
+  assert float(reference.advance(0.99, 0.05, REF, False, jnp.array([1.0, 0.0]))) == pytest.approx(
+      0.99 + 0.05 / REF.period - 1.0, abs=1e-6)
+  assert float(reference.advance(0.4, dt, REF, True, jnp.array([0.0, 1.0]))) == 0.5
+  assert float(reference.advance(0.8, dt, REF, True, jnp.array([1.0, 0.0]))) == 0.0
+
+
+def _walk_reward(joint_error=0.0, vx=None, fell=False):
+  p = rewards.walk_params()
+  s = robot_state.SLICES
+  vx = p.speed if vx is None else vx
+  state = np.zeros(robot_state.STATE_SIZE, np.float32)
+  ref = q_ref(0.3)
+  state[s["joint_pos"]] = ref + joint_error
+  state[s["lin_vel"]] = [vx, 0.0, 0.0]
+  state[s["height"]] = p.base_height
+  dt = 1 / 60
+  inputs = rewards.RewardInputs(
+      state=jnp.asarray(state), prev_state=jnp.asarray(state), action=jnp.zeros(12),
+      base_x=jnp.asarray(vx * dt), prev_base_x=jnp.asarray(0.0), dt=dt, fell=jnp.asarray(fell),
+      ref_joints=jnp.asarray(ref))
+  return rewards.walk(inputs, p)
+
+
+def test_walk_reward_terms():
+  p = rewards.walk_params()
+  total, terms = _walk_reward()
+  assert set(terms) == {"pose", "forward", "velocity", "upright", "height", "alive", "effort",
+                        "lateral", "yaw_rate"}
+  for name in ("pose", "forward", "velocity", "upright", "height", "alive"):
+    assert float(terms[name]) == pytest.approx(p[name], rel=1e-4), name
+  assert float(total) == pytest.approx(sum(float(v) for v in terms.values()))
+  _, off_pose = _walk_reward(joint_error=0.2)
+  assert float(off_pose["pose"]) < 0.5 * p.pose          # 12 joints 0.2 rad off
+  _, slow = _walk_reward(vx=0.0)
+  assert float(slow["forward"]) == 0.0 and float(slow["velocity"]) < 0.01
+  _, fell = _walk_reward(fell=True)
+  assert float(fell["alive"]) == 0.0
+
+
+def test_assist_forces_pull_toward_the_reference():
+  model = robot.load_model()
+  idx = robot.indices(model)
+  gear = jnp.asarray(model.actuator_gear[:, 0])
+  params = assist.default_params()
+  qpos = jnp.asarray(model.qpos0).at[3:7].set(jnp.array([1.0, 0.0, 0.0, 0.0]))
+  qvel = jnp.zeros(model.nv)
+  ref = jnp.asarray(q_ref(0.25))
+  f = np.asarray(assist.forces(qpos, qvel, 0.9, ref, 0.8, 1.0, gear, idx, params))
+  error = np.asarray(ref) - np.asarray(qpos)[idx.qpos_joints]
+  np.testing.assert_allclose(f[idx.qvel_joints], np.asarray(gear) * params.joint_kp * error, rtol=1e-5)
+  assert f[0] == pytest.approx(params.speed_kp * 0.8)          # push forward when standing still
+  assert f[2] == pytest.approx(params.height_kp * 0.1)         # lift when 0.1 m low
+  np.testing.assert_allclose(f[3:6], 0.0, atol=1e-6)           # level and not turning: no torque
+
+
+class _Outcomes:
+  """A stand-in env whose episodes end as scripted: (done, success) per step."""
+
+  def __init__(self, script, level):
+    self.script = iter(script)
+    self.unwrapped = self
+    self.config = type("C", (), {"assist": assist.default_params()})()
+    self.config.assist.level = level
+
+  def reset(self, rng):
+    return State(pipeline_state=None, obs=jnp.zeros(1), reward=jnp.zeros(()), done=jnp.zeros(()),
+                 metrics={"success": jnp.zeros(())}, info={})
+
+  def step(self, state, action):
+    done, success = next(self.script)
+    return state.replace(done=jnp.asarray(float(done)), metrics={"success": jnp.asarray(float(success))})
+
+
+def test_assist_level_falls_after_success_and_rises_after_failure():
+  p = assist.default_params()
+  env = assist.AssistWrapper(_Outcomes([(0, 0), (1, 1), (1, 1), (1, 0), (0, 0)], level=0.5))
+  state = env.reset(jax.random.PRNGKey(0))
+  levels = []
+  for _ in range(5):
+    state = env.step(state, None)
+    levels.append(float(state.info["assist"]))
+  expected = [0.5, 0.5 - p.success_step, 0.5 - 2 * p.success_step,
+              0.5 - 2 * p.success_step + p.failure_step, 0.5 - 2 * p.success_step + p.failure_step]
+  np.testing.assert_allclose(levels, expected, atol=1e-6)
+  floor = assist.AssistWrapper(_Outcomes([(1, 1)], level=0.01))
+  assert float(floor.step(floor.reset(jax.random.PRNGKey(0)), None).info["assist"]) == 0.0
+
+
+OBS_SIZE = {"state": (robot_state.STATE_SIZE,), "pixels/depth": (48, 48, 1)}
+
+
+@pytest.fixture(scope="module")
+def policy_and_inputs():
+  from brax.training.acme import running_statistics
+  nets = networks.make_ppo_networks(OBS_SIZE, 12, running_statistics.normalize,
+                                    policy_hidden_layer_sizes=(32, 32), value_hidden_layer_sizes=(16,))
+  k = jax.random.split(jax.random.PRNGKey(1), 5)
+  params = nets.policy_network.init(k[0])
+  # Non-trivial normaliser: as if it had seen data.
+  stats = running_statistics.init_state({"state": jax.ShapeDtypeStruct((51,), jnp.float32)})
+  batch = {"state": 3.0 * jax.random.normal(k[1], (64, 51)) + 1.0}
+  normalizer = running_statistics.update(stats, batch)
+  obs = {"state": 2.0 * jax.random.normal(k[2], (16, 51)),
+         "pixels/depth": jax.random.uniform(k[3], (16, 48, 48, 1))}
+  return nets, normalizer, params, obs
+
+
+def test_networks_see_state_and_depth(policy_and_inputs):
+  nets, normalizer, params, obs = policy_and_inputs
+  out = nets.policy_network.apply(normalizer, params, obs)
+  assert out.shape == (16, 24)
+  dark = nets.policy_network.apply(normalizer, params, {**obs, "pixels/depth": jnp.zeros((16, 48, 48, 1))})
+  assert float(jnp.abs(out - dark).max()) > 1e-3   # the image changes the action
+  value = nets.value_network.init(jax.random.PRNGKey(2))
+  assert nets.value_network.apply(normalizer, value, obs).shape == (16,)
+
+
+def test_export_numpy_and_onnx_match_jax(policy_and_inputs, tmp_path):
+  ort = pytest.importorskip("onnxruntime")
+  import onnx
+  nets, normalizer, params, obs = policy_and_inputs
+  expected = np.asarray(jnp.tanh(nets.policy_network.apply(normalizer, params, obs)[:, :12]))
+  arrays = export.policy_arrays(normalizer, params, depth_pool=4)
+  np.savez(tmp_path / export.NPZ, **arrays)
+  numpy_actions = export.NumpyPolicy(tmp_path / export.NPZ)(obs["state"], obs["pixels/depth"])
+  np.testing.assert_allclose(numpy_actions, expected, atol=1e-5)
+  onnx.save(export.to_onnx(arrays), str(tmp_path / export.ONNX))
+  session = ort.InferenceSession(str(tmp_path / export.ONNX), providers=["CPUExecutionProvider"])
+  (onnx_actions,) = session.run(["action"], {"state": np.asarray(obs["state"]),
+                                             "depth": np.asarray(obs["pixels/depth"])})
+  np.testing.assert_allclose(onnx_actions, expected, atol=1e-5)
+  with pytest.raises(FileNotFoundError, match="nope.npz"):
+    export.NumpyPolicy(tmp_path / "nope.npz")
+
+
+@pytest.fixture(scope="module")
+def flat_env():
+  from mjx_setup import env as env_lib
+  return env_lib.make(terrain="flat", depth="off")
+
+
+@pytest.fixture(scope="module")
+def zero_torque_rollout(flat_env):
+  """x travelled and first fall step of 4 envs under zero torques, at an assistance level."""
+  from mjx_setup import env as env_lib
+  venv = env_lib.brax_training.VmapWrapper(flat_env)
+
+  @jax.jit
+  def rollout(level):
+    state = venv.reset(evaluate.start_keys(jax.random.PRNGKey(0), 4))
+    state.info["assist"] = jnp.full((4,), level)
+
+    def body(s, _):
+      s = venv.step(s, jnp.zeros((4, 12)))
+      return s, (s.pipeline_state.data.qpos[:, 0], s.metrics["fell"])
+
+    _, (x, fell) = jax.lax.scan(body, state, None, length=240)
+    return x[-1] - state.pipeline_state.data.qpos[:, 0], fell
+
+  def run(level):
+    travelled, fell = rollout(jnp.float32(level))
+    fell = np.asarray(fell) > 0
+    return np.asarray(travelled), np.where(fell.any(0), fell.argmax(0) + 1, 0)
+  return run
+
+
+def test_full_assistance_carries_a_passive_robot_along_the_expert_motion(zero_torque_rollout):
+  travelled, first_fall = zero_torque_rollout(1.0)
+  assert (first_fall == 0).all(), first_fall                  # 4 s without a fall
+  assert travelled.min() > 0.5 * reference.speed(REF) * 4.0   # at least half the reference pace
+  _, unassisted_fall = zero_torque_rollout(0.0)
+  assert (unassisted_fall > 0).all()                          # the same robot falls without help
+
+
+def test_native_c_replay_falls_where_mjx_falls(flat_env, zero_torque_rollout):
+  from mjx_setup import replay
+  _, mjx_fall = zero_torque_rollout(0.0)
+  result = replay.replay(flat_env, lambda state, depth: np.zeros((1, 12)), jax.random.PRNGKey(0),
+                         episodes=4, horizon=240)
+  assert result.fell.all() and not result.success.any()
+  # A passive fall is chaotic (and MJX keeps at most 16 contacts): same fall within 10%.
+  np.testing.assert_allclose(result.steps, mjx_fall, rtol=0.1)
+
+
+def test_native_c_observation_matches_mjx_at_reset(flat_env):
+  import mujoco
+  from mjx_setup import replay
+  env = replay.env_lib.make(terrain="jump", depth="inline")   # an artifact in view
+  state = jax.jit(env.reset)(jax.random.PRNGKey(3))
+  sim = state.pipeline_state
+  model = robot.load_model(env.grid)
+  robot.set_heights(model, np.asarray(sim.terrain.heights), env.grid)
+  data = mujoco.MjData(model)
+  data.qpos[:] = np.asarray(sim.data.qpos)
+  mujoco.mj_forward(model, data)
+  contacts = replay._contacts(data, np.asarray(env.idx.contact_geoms))
+  vec = robot_state.build(data.qpos, data.qvel, contacts, contacts, np.asarray(sim.swing),
+                          np.asarray(sim.terrain.heights), env.grid, env.idx)
+  np.testing.assert_allclose(np.asarray(vec), np.asarray(state.obs["state"]), atol=1e-4)
+  depth = replay._depth(model, data, env)
+  # Block edges grazed between coarse samples miss (see test_depth): 98% of pixels within 0.01.
+  assert np.mean(np.abs(depth - np.asarray(state.obs["pixels/depth"])) < 0.01) > 0.98
