@@ -8,7 +8,6 @@ length covered); with --json the last stdout line is {"success": %, "distance": 
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 
@@ -25,6 +24,8 @@ def parse_args(argv=None):
   p.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
   p.add_argument("--gif", type=pathlib.Path, default=None,
                  help="also write an animated GIF of the first episode here (needs OpenGL: OSMesa/EGL)")
+  p.add_argument("--record", action="store_true",
+                 help="also store the results in the checkpoint's manifest.json (key 'evaluation')")
   p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
   return p.parse_args(argv)
 
@@ -36,7 +37,7 @@ def main(argv=None):
     os.environ.setdefault("MUJOCO_GL", "osmesa")
   import jax
   from mjx_setup import env as env_lib
-  from mjx_setup import evaluate, reference, training
+  from mjx_setup import cli, evaluate, reference, training
 
   policy, cfg, manifest = training.load_policy(args.checkpoint, deterministic=not args.stochastic)
   env = env_lib.BipedEnv(training.eval_env_config(cfg.env))   # no guided assistance
@@ -48,13 +49,10 @@ def main(argv=None):
     frames = render.episode_gif(env.grid, episodes.heights, episodes.trajectory, args.gif)
     print(f"wrote {args.gif} ({frames} frames of episode 0)")
   result.update(checkpoint=str(args.checkpoint), env_steps=manifest.get("env_steps"),
-                terrain=cfg.env.terrain,
+                terrain=cfg.env.terrain, seed=args.seed, horizon=horizon,
                 reference_speed=round(reference.speed(cfg.env.reference), 3))
-  print(f"{args.kind} on {cfg.env.terrain}: Success {result['success']:.1f}%  "
-        f"Distance {result['distance']:.1f}%  mean speed {result['mean_speed']:.2f} m/s "
-        f"(reference {result['reference_speed']:.2f})  ({args.episodes} episodes, {horizon} steps)")
-  if args.json:
-    print(json.dumps(result))
+  cli.report(f"{args.kind} on {cfg.env.terrain}", result, args.checkpoint, "evaluation",
+             args.record, args.json)
   return 0
 
 

@@ -37,6 +37,9 @@ def parse_args(argv=None):
   p.add_argument("--assist", type=float, default=None,
                  help="starting guided-assistance level in [0, 1] (walk default 1; 0 = none); it "
                       "fades per env as episodes succeed")
+  p.add_argument("--reset-action-std", type=float, default=None,
+                 help="with --resume: set the policy's exploration std (pre-tanh, every state) to "
+                      "this value before continuing")
   p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
   return p.parse_args(argv)
 
@@ -63,7 +66,7 @@ def main(argv=None):
     print(cfg.to_json(indent=2))
     return 0
   out = args.out or pathlib.Path("runs") / args.kind
-  _, metrics = training.train(cfg, out, resume=args.resume)
+  _, metrics = training.train(cfg, out, resume=args.resume, reset_action_std=args.reset_action_std)
   print(json.dumps({"out": str(out), **{k: metrics[k] for k in sorted(metrics) if k.startswith("eval/episode_")
                                          and not k.endswith("_std")}}))
   return 0

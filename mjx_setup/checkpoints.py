@@ -74,6 +74,16 @@ def read_manifest(path) -> dict:
     raise CheckpointError(f"corrupt checkpoint manifest {file}: {e}") from e
 
 
+def record(path, key: str, value) -> None:
+  """Sets manifest[key] = value in a checkpoint (e.g. its evaluation results), atomically."""
+  path = pathlib.Path(path)
+  manifest = read_manifest(path)
+  manifest[key] = value
+  tmp = path / f".{MANIFEST}.tmp-{os.getpid()}"
+  tmp.write_text(json.dumps(manifest, indent=2, default=_json_default))
+  os.replace(tmp, path / MANIFEST)
+
+
 def load(path, like: Optional[Any] = None):
   """Loads (normalizer, policy, value). With `like` (params of the expected network), every leaf's
   shape must match: a mismatch raises CheckpointError naming the file and the leaf."""

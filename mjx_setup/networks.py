@@ -62,13 +62,18 @@ def make_ppo_networks(observation_size, action_size: int,
                       preprocess_observations_fn: types.PreprocessObservationFn = types.identity_observation_preprocessor,
                       policy_hidden_layer_sizes: Sequence[int] = (128, 128, 128),
                       value_hidden_layer_sizes: Sequence[int] = (256, 256, 256),
-                      depth_pool: int = 4, depth_features: int = 32) -> ppo_networks.PPONetworks:
-  """Policy (tanh-Gaussian over torques) and value networks on {"state", "pixels/depth"}."""
+                      depth_pool: int = 4, depth_features: int = 32,
+                      switch_output: bool = False) -> ppo_networks.PPONetworks:
+  """Policy (tanh-Gaussian over torques) and value networks on {"state", "pixels/depth"}.
+
+  `switch_output` adds one policy output after the distribution's parameters: the setup policy's
+  switch logit tau_phi (controller.py); the stacked roles all use this shape.
+  """
   for key in (STATE_KEY, DEPTH_KEY):
     if key not in observation_size:
       raise ValueError(f"observation needs a {key!r} entry, got {sorted(observation_size)}")
   action_dist = distribution.NormalTanhDistribution(event_size=action_size)
-  policy = StateDepthMLP(tuple(policy_hidden_layer_sizes) + (action_dist.param_size,),
+  policy = StateDepthMLP(tuple(policy_hidden_layer_sizes) + (action_dist.param_size + int(switch_output),),
                          depth_pool, depth_features)
   value = StateDepthMLP(tuple(value_hidden_layer_sizes) + (1,), depth_pool, depth_features)
   return ppo_networks.PPONetworks(

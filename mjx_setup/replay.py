@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import sys
-from typing import NamedTuple
 
 import jax
 import mujoco
 import numpy as np
 
+from mjx_setup import cli
 from mjx_setup import depth as depth_lib
 from mjx_setup import env as env_lib
 from mjx_setup import evaluate
@@ -28,16 +27,8 @@ from mjx_setup import robot_state
 from mjx_setup import training
 
 
-class Replay(NamedTuple):
-  success: np.ndarray
-  distance: np.ndarray
-  fell: np.ndarray
-  steps: np.ndarray
-  speed: np.ndarray
-
-
 def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int, horizon: int):
-  """Runs `episodes` starts of `env` one after another in MuJoCo C; returns evaluate-like arrays."""
+  """Runs `episodes` starts of `env` one after another in MuJoCo C, as `evaluate.rollout` does."""
   if episodes < 1 or horizon < 1:
     raise ValueError(f"need episodes >= 1 and horizon >= 1, got {episodes}, {horizon}")
   cfg = env.config
@@ -48,7 +39,8 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
   state_fn = jax.jit(functools.partial(robot_state.build, grid=env.grid, idx=env.idx))
   fell_fn = jax.jit(env.fell)
   geoms = np.asarray(env.idx.contact_geoms)
-  out = {k: np.zeros(episodes) for k in Replay._fields}
+  out = {k: np.zeros(episodes) for k in ("success", "distance", "fell", "steps", "speed")}
+  trajectory = []
   for e in range(episodes):
     sim = jax.tree.map(lambda a: np.asarray(a[e]), starts.pipeline_state)
     robot.set_heights(model, sim.terrain.heights, env.grid)
@@ -60,6 +52,8 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
     depth = _depth(model, data, env)
     start_x, x_max, steps, done_fell, done_goal = data.qpos[0], data.qpos[0], 0, False, False
     while steps < horizon:
+      if e == 0:
+        trajectory.append(data.qpos.copy())
       data.ctrl[:] = np.clip(policy(vec[None], depth[None])[0], -1.0, 1.0)
       for _ in range(cfg.substeps):
         mujoco.mj_step(model, data)
@@ -78,7 +72,10 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
     out["success"][e], out["fell"][e], out["steps"][e] = done_goal, done_fell, steps
     out["distance"][e] = np.clip((x_max - start_x) / (sim.terrain.goal_x - start_x), 0.0, 1.0)
     out["speed"][e] = (data.qpos[0] - start_x) / max(steps, 1) / env.dt
-  return Replay(**{k: v.astype(bool) if k in ("success", "fell") else v for k, v in out.items()})
+  first = jax.tree.map(lambda a: np.asarray(a[0]), starts.pipeline_state.terrain)
+  return evaluate.Episodes(success=out["success"].astype(bool), distance=out["distance"],
+                           fell=out["fell"].astype(bool), steps=out["steps"].astype(int),
+                           speed=out["speed"], trajectory=np.stack(trajectory), heights=first.heights)
 
 
 def _contacts(data, geoms):
@@ -92,12 +89,6 @@ def _depth(model, data, env):
   return np.asarray(depth_lib.to_pixels(dist, env.camera), np.float32)[..., None]
 
 
-def summary(r: Replay) -> dict:
-  return {"episodes": int(r.success.shape[0]), "success": round(100.0 * float(r.success.mean()), 1),
-          "distance": round(100.0 * float(r.distance.mean()), 1),
-          "fell": round(100.0 * float(r.fell.mean()), 1), "mean_speed": round(float(r.speed.mean()), 3)}
-
-
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument("--policy", required=True, help="policy.npz written by mjx_setup.export")
@@ -106,20 +97,20 @@ def main(argv=None):
   p.add_argument("--episodes", type=int, default=100, help="episodes, run one after another")
   p.add_argument("--horizon", type=int, default=None, help="policy steps (default: episode_length)")
   p.add_argument("--seed", type=int, default=123, help="PRNG seed of the starts (as eval.py)")
+  p.add_argument("--record", action="store_true",
+                 help="also store the results in --checkpoint's manifest.json (key 'native_c_replay')")
   p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
   args = p.parse_args(argv)
   policy = export.NumpyPolicy(args.policy)
   manifest_cfg = training.checkpoint_config(args.checkpoint)
   env = env_lib.BipedEnv(training.eval_env_config(manifest_cfg.env))
   horizon = args.horizon or int(manifest_cfg.ppo.episode_length)
-  result = summary(replay(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon))
-  print(f"native MuJoCo C replay on {env.config.terrain}: Success {result['success']:.1f}%  "
-        f"Distance {result['distance']:.1f}%  ({args.episodes} episodes, {horizon} steps)")
-  if args.json:
-    print(json.dumps(result))
+  result = replay(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon).summary()
+  result.update(policy=str(args.policy), seed=args.seed, horizon=horizon)
+  cli.report(f"native MuJoCo C replay on {env.config.terrain}", result, args.checkpoint,
+             "native_c_replay", args.record, args.json)
   return 0
 
 
 if __name__ == "__main__":
-  from mjx_setup import cli
   sys.exit(cli.run(main))

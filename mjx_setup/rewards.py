@@ -58,11 +58,14 @@ def walk_params() -> ml_collections.ConfigDict:
       speed=reference.speed(ref),
       velocity=0.3,        # exp(-((v - speed) / velocity_tol)^2): walk at the reference pace, no faster
       velocity_tol=0.25,   #   m/s
-      upright=0.2,         # exp(-(pitch^2 + roll^2) / upright_tol^2): the torso stays level
-      upright_tol=0.15,    #   rad
-      height=0.2,          # exp(-((h - base_height) / height_tol)^2): no crouching walk
+      # Posture terms are wide (a gradient even far off) and weighted like the pose term: with
+      # narrow ones the assisted policy leaned back and sank into a crouch that the assistance
+      # hid, and fell (base < 0.6 m) once it faded.
+      upright=0.5,         # exp(-(pitch^2 + roll^2) / upright_tol^2): the torso stays level
+      upright_tol=0.3,     #   rad
+      height=0.5,          # exp(-((h - base_height) / height_tol)^2): no crouching walk
       base_height=ref.base_height,
-      height_tol=0.05,     #   m
+      height_tol=0.15,     #   m
       alive=0.2,           # per step not fallen: falling forfeits all later rewards too
       effort=0.02,         # mean squared normalised torque: smooth, cheap motion
       lateral=0.1,         # |sideways speed| (m/s): walk straight along the heading

@@ -114,15 +114,7 @@ class RunLogger:
     row.update({k: float(v) for k, v in metrics.items() if jax.numpy.ndim(v) == 0})
     is_eval = any(k.startswith("eval/") for k in row)
     csv_path = self.out / (EVAL_CSV if is_eval else TRAINING_CSV)
-    new = not csv_path.exists()
-    # Columns are fixed by a file's first row (Brax's key sets vary: the first eval has no
-    # eval/walltime); later extra keys go to TensorBoard only.
-    fields = list(row) if new else next(csv.reader(csv_path.open()))
-    with csv_path.open("a", newline="") as f:
-      writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-      if new:
-        writer.writeheader()
-      writer.writerow(row)
+    append_csv(csv_path, row)
     for k, v in row.items():
       if k != "step":
         self.writer.add_scalar(k, v, step)
@@ -139,6 +131,28 @@ class RunLogger:
     self.bar.close()
     self.writer.close()
     plot_curves(self.out, self.out / "learning_curve.png")
+
+
+def append_csv(path: pathlib.Path, row: dict) -> None:
+  """Appends `row` under its own columns. Brax's key sets vary between rows (the first eval has no
+  eval/walltime, a training row without finished episodes has no episode metrics), so a row with
+  new keys rewrites the file (atomically) with the wider header; missing values stay empty."""
+  rows, fields = [], []
+  if path.exists():
+    with path.open(newline="") as f:
+      reader = csv.DictReader(f)
+      fields, rows = list(reader.fieldnames or []), list(reader)
+  new_keys = [k for k in row if k not in fields]
+  if rows and not new_keys:
+    with path.open("a", newline="") as f:
+      csv.DictWriter(f, fieldnames=fields).writerow(row)
+    return
+  tmp = path.with_name(f".{path.name}.tmp")
+  with tmp.open("w", newline="") as f:
+    writer = csv.DictWriter(f, fieldnames=fields + new_keys)
+    writer.writeheader()
+    writer.writerows(rows + [row])
+  tmp.replace(path)
 
 
 CURVES = ((EVAL_CSV, "eval/episode_reward", "eval reward (unassisted)"),
@@ -208,12 +222,35 @@ def initial_params(cfg: ml_collections.ConfigDict, env=None):
   return params
 
 
+def with_action_std(policy_params, std: float):
+  """Policy params whose tanh-Gaussian scale is `std` in every state (pre-tanh).
+
+  Brax's head outputs (loc, scale) with scale = softplus(out) + 0.001; zeroing the scale half of
+  the output layer's kernel and setting its bias to softplus^-1(std - 0.001) fixes it, leaving the
+  mean untouched. Used to lower a resumed run's exploration noise.
+  """
+  import jax.numpy as jnp
+  if not 0.001 < std:
+    raise ValueError(f"action std must be > 0.001, got {std}")
+  layers = policy_params["params"]["MLP_0"]
+  last = max(layers, key=lambda n: int(n.split("_")[-1]))
+  kernel, bias = layers[last]["kernel"], layers[last]["bias"]
+  half = kernel.shape[1] // 2
+  raw = float(jnp.log(jnp.expm1(std - 0.001)))
+  layer = {"kernel": kernel.at[:, half:].set(0.0), "bias": bias.at[half:].set(raw)}
+  return {**policy_params, "params": {**policy_params["params"],
+                                      "MLP_0": {**layers, last: layer}}}
+
+
 def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = False,
-          progress: bool = True):
+          progress: bool = True, reset_action_std: Optional[float] = None):
   """Trains (or resumes) the run in `out`; returns the final params and the last eval metrics.
 
   `progress` shows the progress bar; the CSV and TensorBoard logs are always written.
+  `reset_action_std` (resume only) sets the restored policy's exploration noise (with_action_std).
   """
+  if reset_action_std is not None and not resume:
+    raise ValueError("reset_action_std applies to a resumed run (--resume)")
   out = pathlib.Path(out)
   latest = out / LATEST
   if latest.exists() and not resume:
@@ -228,6 +265,8 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
   env = env_lib.BipedEnv(cfg.env)
   if resume:
     restore = checkpoints.load(latest, like=initial_params(cfg, env))
+    if reset_action_std is not None:
+      restore = (restore[0], with_action_std(restore[1], reset_action_std), restore[2])
   remaining = int(cfg.ppo.num_timesteps) - start_step
   if remaining <= 0:
     raise ValueError(f"{latest} already has {start_step} >= num_timesteps={cfg.ppo.num_timesteps} steps")

@@ -51,9 +51,21 @@ def test_run_writes_logs_curve_and_checkpoint(run):
     assert None not in row and 0.0 <= float(row["eval/episode_success"]) <= 1.0
   with (out / "training.csv").open() as f:
     training_rows = list(csv.DictReader(f))
-  assert training_rows and 0.0 <= float(training_rows[-1]["episode/assist_per_step"]) <= 1.0
+  levels = [float(r["episode/assist_per_step"]) for r in training_rows if r.get("episode/assist_per_step")]
+  assert levels and all(0.0 <= v <= 1.0 for v in levels)
   assert (out / "learning_curve.png").stat().st_size > 1000
   assert any((out / "tb").iterdir())
+
+
+def test_csv_rows_keep_their_columns_when_keys_change(tmp_path):
+  path = tmp_path / "m.csv"
+  training.append_csv(path, {"step": 0, "a": 1.0})
+  training.append_csv(path, {"step": 1, "b": 2.0, "a": 3.0})
+  training.append_csv(path, {"step": 2, "b": 4.0})
+  with path.open() as f:
+    rows = list(csv.DictReader(f))
+  assert [(r["step"], r["a"], r["b"]) for r in rows] == [("0", "1.0", ""), ("1", "3.0", "2.0"),
+                                                         ("2", "", "4.0")]
 
 
 def test_resume_continues_the_step_count(run):

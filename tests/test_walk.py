@@ -241,3 +241,12 @@ def test_native_c_observation_matches_mjx_at_reset(flat_env):
   depth = replay._depth(model, data, env)
   # Block edges grazed between coarse samples miss (see test_depth): 98% of pixels within 0.01.
   assert np.mean(np.abs(depth - np.asarray(state.obs["pixels/depth"])) < 0.01) > 0.98
+
+
+def test_resetting_the_action_std_keeps_the_mean(policy_and_inputs):
+  from mjx_setup import training
+  nets, normalizer, params, obs = policy_and_inputs
+  before = nets.policy_network.apply(normalizer, params, obs)
+  after = nets.policy_network.apply(normalizer, training.with_action_std(params, 0.3), obs)
+  np.testing.assert_allclose(np.asarray(after[:, :12]), np.asarray(before[:, :12]), rtol=1e-6)
+  np.testing.assert_allclose(np.asarray(jax.nn.softplus(after[:, 12:]) + 0.001), 0.3, rtol=1e-5)

@@ -1,0 +1,83 @@
+"""The switching controller: which frozen policy acts, per env, as a masked selection (no Python flow).
+
+Roles are data: DEFAULT (walk), SETUP (setup_i) and TARGET (target_i) are the three entries of one
+stacked `Policies` pytree (leading axis = role), so one network apply over the stack gives every
+role's output and a per-env role index picks one. All three networks share a shape: the setup
+policy has one extra output, the switch logit tau_phi, and the walk and target policies get the
+same output column padded with a constant "never switch" logit (`with_switch_output`).
+
+One control step for an env in role r at state s (`step_roles`):
+  1. r = DEFAULT and the oracle detects an artifact      -> SETUP   (the paper: detected -> setup)
+     r = TARGET and tau_theta(s) (artifact passed, both
+       feet in contact)                                   -> DEFAULT
+  2. r = SETUP and the setup policy's tau_phi(s) > 0      -> TARGET  (it acts from s on)
+The same function serves training (rollouts through the controller) and evaluation.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+DEFAULT, SETUP, TARGET = 0, 1, 2
+ROLES = ("default", "setup", "target")
+NEVER_SWITCH_LOGIT = -20.0
+
+
+class Policies(NamedTuple):
+  """(normalizer, params) of the three roles, each leaf stacked with a leading axis of 3."""
+  normalizer: Any
+  params: Any
+
+
+def stack(default, setup, target) -> Policies:
+  """Policies from three (normalizer, params) pairs of identical structure and shapes."""
+  pairs = (default, setup, target)
+  shapes = [jax.tree.map(jnp.shape, p) for p in pairs]
+  for role, shape in zip(ROLES, shapes):
+    if jax.tree.structure(shape) != jax.tree.structure(shapes[1]) or shape != shapes[1]:
+      raise ValueError(f"the {role} policy's params do not match the setup policy's shapes; pad "
+                       "the walk and target policies with controller.with_switch_output")
+  stacked = jax.tree.map(lambda *x: jnp.stack(x), *pairs)
+  return Policies(normalizer=stacked[0], params=stacked[1])
+
+
+def _last_dense(params):
+  """Path (tuple of keys) of the output layer of a StateDepthMLP policy's params."""
+  layers = params["params"]["MLP_0"]
+  last = max(layers, key=lambda n: int(n.split("_")[-1]))
+  return ("params", "MLP_0", last)
+
+
+def with_switch_output(params, logit: float = NEVER_SWITCH_LOGIT):
+  """The policy params with one more output, a constant switch logit (zero weights, bias `logit`).
+
+  Applied to the walk policy it gives the setup policy's initialisation: the same actions (the old
+  outputs are untouched) and tau_phi never fires; applied to walk/target policies it makes them
+  stackable with the setup policy.
+  """
+  path = _last_dense(params)
+  layer = params[path[0]][path[1]][path[2]]
+  kernel = jnp.concatenate([layer["kernel"], jnp.zeros_like(layer["kernel"][:, :1])], axis=1)
+  bias = jnp.concatenate([layer["bias"], jnp.full((1,), logit, layer["bias"].dtype)])
+  mlp = {**params[path[0]][path[1]], path[2]: {**layer, "kernel": kernel, "bias": bias}}
+  return {**params, path[0]: {**params[path[0]], path[1]: mlp}}
+
+
+def role_outputs(apply_fn, policies: Policies, obs):
+  """Every role's raw network output for a batch: (3, batch, outputs)."""
+  return jax.vmap(apply_fn, in_axes=(0, 0, None))(policies.normalizer, policies.params, obs)
+
+
+def select(per_role, role):
+  """Per env, the entry of `per_role` (3, batch, ...) of its role (batch,): the masked selection."""
+  mask = jax.nn.one_hot(role, len(ROLES), dtype=per_role.dtype).T   # (3, batch)
+  return jnp.sum(per_role * mask.reshape(mask.shape + (1,) * (per_role.ndim - 2)), axis=0)
+
+
+def step_roles(role, detected, terminated, switch_logit):
+  """The role that acts now (see the module docstring); all arguments are per env."""
+  role = jnp.where((role == DEFAULT) & detected, SETUP, role)
+  role = jnp.where((role == TARGET) & terminated, DEFAULT, role)
+  return jnp.where((role == SETUP) & (switch_logit > 0.0), TARGET, role)
