@@ -155,6 +155,21 @@ def append_csv(path: pathlib.Path, row: dict) -> None:
   tmp.replace(path)
 
 
+def truncate_csv(path: pathlib.Path, max_step: int) -> None:
+  """Drops the rows of a log CSV whose step is beyond `max_step` (atomically)."""
+  if not path.exists():
+    return
+  with path.open(newline="") as f:
+    reader = csv.DictReader(f)
+    fields, rows = list(reader.fieldnames or []), list(reader)
+  tmp = path.with_name(f".{path.name}.tmp")
+  with tmp.open("w", newline="") as f:
+    writer = csv.DictWriter(f, fieldnames=fields)
+    writer.writeheader()
+    writer.writerows(r for r in rows if float(r["step"]) <= max_step)
+  tmp.replace(path)
+
+
 CURVES = ((EVAL_CSV, "eval/episode_reward", "eval reward (unassisted)"),
           (EVAL_CSV, "eval/episode_success", "eval success (unassisted)"),
           (TRAINING_CSV, "episode/success", "training success (assisted)"),
@@ -278,6 +293,9 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
         shutil.rmtree(path)
       elif path.exists():
         path.unlink()
+  else:   # rows a stopped run logged after its last checkpoint are redone from it
+    for name in (EVAL_CSV, TRAINING_CSV):
+      truncate_csv(out / name, start_step)
   (out / "config.json").write_text(cfg.to_json(indent=2))
 
   logger = RunLogger(out, start_step + planned_steps(remaining, cfg.ppo), start_step, show_bar=progress)

@@ -66,6 +66,9 @@ def test_csv_rows_keep_their_columns_when_keys_change(tmp_path):
     rows = list(csv.DictReader(f))
   assert [(r["step"], r["a"], r["b"]) for r in rows] == [("0", "1.0", ""), ("1", "3.0", "2.0"),
                                                          ("2", "", "4.0")]
+  training.truncate_csv(path, 1)
+  with path.open() as f:
+    assert [r["step"] for r in csv.DictReader(f)] == ["0", "1"]
 
 
 def test_resume_continues_the_step_count(run):
