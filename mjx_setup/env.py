@@ -8,6 +8,9 @@ Everything an episode needs is in `state.pipeline_state` (a `SimState`: MJX data
 terrain with its difficulty, contact history, swing flags, start x), so Brax's AutoResetWrapper
 restores all of it, and a curriculum changes terrain or difficulty inside jit with `reset_to`.
 
+Guided assistance (assist.py): PD forces toward the expert motion (reference.py) scaled by a
+per-env level in `state.info["assist"]`, 0 when absent (an unwrapped or evaluation env).
+
 Depth refresh under vmap: a per-env `lax.cond` becomes a select that renders every step. `wrap`
 (the `wrap_env_fn` for `brax...ppo.train`) therefore renders once per batch, on a clock shared by all
 envs, with a real `cond` (`BatchedDepthWrapper`); an unwrapped env renders inline.
@@ -266,7 +269,8 @@ class BatchedDepthWrapper(Wrapper):
 
 def wrap(env: BipedEnv, episode_length: int = 1000, action_repeat: int = 1,
          randomization_fn=None):
-  """`wrap_env_fn` for brax...ppo.train: vmap, batched 20 Hz depth, episodes, auto-reset."""
+  """`wrap_env_fn` for brax...ppo.train: vmap, batched 20 Hz depth, episodes, guided assistance
+  (when config.assist.level > 0; see assist.py), auto-reset."""
   if randomization_fn is not None:
     raise ValueError("domain randomisation is not supported by mjx_setup.env.wrap")
   wrapped = brax_training.VmapWrapper(env)
