@@ -9,7 +9,8 @@ Layout (x is the direction of travel, the robot starts facing +x):
   * the flat ground is at z = 0; gaps and the space between stepping stones drop to `GridSpec.z_low`
     (a fall: the robot cannot recover from it);
   * single terrain: one artifact starting at `ARTIFACT_X0`; the robot starts 0 to 2.2 m before it
-    (the paper's start distribution) and the goal is `GOAL_MARGIN` past its end;
+    (the paper's start distribution) and the goal is `GOAL_MARGIN` past its end; flat ground (the
+    walk policy's terrain, on the wider `WALK_GRID`) has its goal `WALK_DISTANCE` past that point;
   * sequence: the five artifact types in a shuffled order, one per `SLOT_LENGTH` slot, each slot a
     flat run-up followed by the artifact.
 
