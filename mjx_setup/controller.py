@@ -20,6 +20,8 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from mjx_setup import networks
+
 DEFAULT, SETUP, TARGET = 0, 1, 2
 ROLES = ("default", "setup", "target")
 NEVER_SWITCH_LOGIT = -20.0
@@ -43,13 +45,6 @@ def stack(default, setup, target) -> Policies:
   return Policies(normalizer=stacked[0], params=stacked[1])
 
 
-def _last_dense(params):
-  """Path (tuple of keys) of the output layer of a StateDepthMLP policy's params."""
-  layers = params["params"]["MLP_0"]
-  last = max(layers, key=lambda n: int(n.split("_")[-1]))
-  return ("params", "MLP_0", last)
-
-
 def with_switch_output(params, logit: float = NEVER_SWITCH_LOGIT):
   """The policy params with one more output, a constant switch logit (zero weights, bias `logit`).
 
@@ -57,12 +52,10 @@ def with_switch_output(params, logit: float = NEVER_SWITCH_LOGIT):
   outputs are untouched) and tau_phi never fires; applied to walk/target policies it makes them
   stackable with the setup policy.
   """
-  path = _last_dense(params)
-  layer = params[path[0]][path[1]][path[2]]
+  layer = params["params"]["MLP_0"][networks.layer_names(params)[-1]]
   kernel = jnp.concatenate([layer["kernel"], jnp.zeros_like(layer["kernel"][:, :1])], axis=1)
   bias = jnp.concatenate([layer["bias"], jnp.full((1,), logit, layer["bias"].dtype)])
-  mlp = {**params[path[0]][path[1]], path[2]: {**layer, "kernel": kernel, "bias": bias}}
-  return {**params, path[0]: {**params[path[0]], path[1]: mlp}}
+  return networks.with_output_layer(params, kernel, bias)
 
 
 def role_outputs(apply_fn, policies: Policies, obs):

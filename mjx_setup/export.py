@@ -20,6 +20,8 @@ import pathlib
 
 import numpy as np
 
+from mjx_setup import networks
+
 NPZ, ONNX = "policy.npz", "policy.onnx"
 
 
@@ -27,7 +29,7 @@ def policy_arrays(normalizer, policy_params, depth_pool: int) -> dict:
   """The flat arrays of a policy: normaliser, depth encoder, then the MLP layers in order."""
   p = policy_params["params"]
   layers = p["MLP_0"]
-  names = sorted(layers, key=lambda n: int(n.split("_")[-1]))
+  names = networks.layer_names(policy_params)
   arrays = dict(state_mean=np.asarray(normalizer.mean["state"], np.float32),
                 state_std=np.asarray(normalizer.std["state"], np.float32),
                 depth_kernel=np.asarray(p["depth_encoder"]["kernel"], np.float32),

@@ -82,6 +82,19 @@ def make_ppo_networks(observation_size, action_size: int,
       parametric_action_distribution=action_dist)
 
 
+def layer_names(params) -> list:
+  """The MLP's dense layers of StateDepthMLP params, input to output."""
+  return sorted(params["params"]["MLP_0"], key=lambda n: int(n.split("_")[-1]))
+
+
+def with_output_layer(params, kernel, bias):
+  """StateDepthMLP params with the output layer's kernel and bias replaced."""
+  mlp = params["params"]["MLP_0"]
+  last = layer_names(params)[-1]
+  return {**params, "params": {**params["params"],
+                               "MLP_0": {**mlp, last: {"kernel": kernel, "bias": bias}}}}
+
+
 def factory(policy_hidden, value_hidden, depth_pool=4, depth_features=32):
   """A `network_factory` for brax...ppo.train."""
   return functools.partial(make_ppo_networks, policy_hidden_layer_sizes=tuple(policy_hidden),

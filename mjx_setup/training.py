@@ -247,14 +247,12 @@ def with_action_std(policy_params, std: float):
   import jax.numpy as jnp
   if not 0.001 < std:
     raise ValueError(f"action std must be > 0.001, got {std}")
-  layers = policy_params["params"]["MLP_0"]
-  last = max(layers, key=lambda n: int(n.split("_")[-1]))
-  kernel, bias = layers[last]["kernel"], layers[last]["bias"]
+  layer = policy_params["params"]["MLP_0"][networks.layer_names(policy_params)[-1]]
+  kernel, bias = layer["kernel"], layer["bias"]
   half = kernel.shape[1] // 2
   raw = float(jnp.log(jnp.expm1(std - 0.001)))
-  layer = {"kernel": kernel.at[:, half:].set(0.0), "bias": bias.at[half:].set(raw)}
-  return {**policy_params, "params": {**policy_params["params"],
-                                      "MLP_0": {**layers, last: layer}}}
+  return networks.with_output_layer(policy_params, kernel.at[:, half:].set(0.0),
+                                    bias.at[half:].set(raw))
 
 
 def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = False,
