@@ -8,8 +8,11 @@ Everything an episode needs is in `state.pipeline_state` (a `SimState`: MJX data
 terrain with its difficulty, contact history, swing flags, start x), so Brax's AutoResetWrapper
 restores all of it, and a curriculum changes terrain or difficulty inside jit with `reset_to`.
 
-Guided assistance (assist.py): PD forces toward the expert motion (reference.py) scaled by a
-per-env level in `state.info["assist"]`, 0 when absent (an unwrapped or evaluation env).
+Actions become motor torques every physics step (actuation.py): directly (the paper's torques) or
+through a PD loop around the expert motion (reference.py), as `config.actuation.mode` says.
+
+Guided assistance (assist.py): PD forces toward the expert motion scaled by a per-env level in
+`state.info["assist"]`, 0 when absent (an unwrapped or evaluation env).
 
 Depth refresh under vmap: a per-env `lax.cond` becomes a select that renders every step. `wrap`
 (the `wrap_env_fn` for `brax...ppo.train`) therefore renders once per batch, on a clock shared by all
@@ -28,6 +31,7 @@ from brax.envs.wrappers import training as brax_training
 from flax import struct
 from mujoco import mjx
 
+from mjx_setup import actuation as actuation_lib
 from mjx_setup import assist as assist_lib
 from mjx_setup import depth as depth_lib
 from mjx_setup import oracle as oracle_lib
@@ -58,6 +62,7 @@ def default_config() -> ml_collections.ConfigDict:
       reward=ml_collections.ConfigDict(dict(name="progress", params=rewards_lib.progress_params())),
       reference=reference_lib.default_params(),   # the expert motion (reward and assistance)
       assist=assist_lib.default_params(),          # guided assistance; level 0 = off
+      actuation=actuation_lib.default_params(),    # action -> torques: "torque" or "pd_residual"
   ))
 
 
@@ -81,6 +86,7 @@ def _check_config(config):
   if DEPTH_EVERY % config.substeps:
     raise ValueError(f"substeps={config.substeps} must divide {DEPTH_EVERY} (20 Hz depth at 120 Hz)")
   rewards_lib.get(config.reward.name)
+  actuation_lib.check(config.actuation)
 
 
 class BipedEnv(Env):
@@ -168,19 +174,22 @@ class BipedEnv(Env):
       raise ValueError(f"action has shape {tuple(action.shape)}, expected ({self.action_size},)")
     sim: SimState = state.pipeline_state
     model = self._model_for(sim.terrain)
-    ctrl = jnp.clip(action, -1.0, 1.0)
     # Guided assistance: 0 unless an AssistWrapper set a level.
     level = state.info.get("assist", jnp.zeros(()))
     ref_joints = reference_lib.joint_targets(sim.phase, self.config.reference)
     terrain_z = sim.data.qpos[2] - state.obs["state"][robot_state.SLICES["height"]]
 
     def physics(data, _):
+      # Both the motor command (actuation.py) and the assistance are feedback at the physics rate.
+      q, qdot = data.qpos[self.idx.qpos_joints], data.qvel[self.idx.qvel_joints]
+      ctrl = actuation_lib.motor_command(action, ref_joints, q, qdot, self.config.actuation)
       qfrc = level * assist_lib.forces(
           data.qpos, data.qvel, data.qpos[2] - terrain_z, ref_joints, self._ref_speed,
           self.config.reference.base_height, self._gear, self.idx, self.config.assist)
       return mjx.step(model, data.replace(ctrl=ctrl, qfrc_applied=qfrc)), None
 
     data, _ = jax.lax.scan(physics, sim.data, None, length=self.config.substeps)
+    ctrl = data.ctrl   # the last physics step's torques (the effort penalty's input)
     data = data.replace(qfrc_applied=jnp.zeros_like(data.qfrc_applied))
     contacts = self._contacts(data)
     swing = robot_state.update_swing(sim.swing, contacts, sim.contacts)

@@ -17,11 +17,13 @@ import jax
 import mujoco
 import numpy as np
 
+from mjx_setup import actuation
 from mjx_setup import cli
 from mjx_setup import depth as depth_lib
 from mjx_setup import env as env_lib
 from mjx_setup import evaluate
 from mjx_setup import export
+from mjx_setup import reference
 from mjx_setup import robot
 from mjx_setup import robot_state
 from mjx_setup import training
@@ -38,6 +40,8 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
   starts = jax.jit(jax.vmap(env.reset))(evaluate.start_keys(key, episodes))
   state_fn = jax.jit(functools.partial(robot_state.build, grid=env.grid, idx=env.idx))
   fell_fn = jax.jit(env.fell)
+  ref_fn = jax.jit(lambda phase: reference.joint_targets(phase, cfg.reference))
+  qj, vj = env.idx.qpos_joints, env.idx.qvel_joints
   geoms = np.asarray(env.idx.contact_geoms)
   out = {k: np.zeros(episodes) for k in ("success", "distance", "fell", "steps", "speed")}
   trajectory = []
@@ -47,19 +51,24 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
     mujoco.mj_resetData(model, data)
     data.qpos[:] = sim.data.qpos
     mujoco.mj_forward(model, data)
-    contacts, swing = _contacts(data, geoms), sim.swing
+    contacts, swing, phase = _contacts(data, geoms), sim.swing, sim.phase
     vec = np.asarray(state_fn(data.qpos, data.qvel, contacts, contacts, swing, sim.terrain.heights))
     depth = _depth(model, data, env)
     start_x, x_max, steps, done_fell, done_goal = data.qpos[0], data.qpos[0], 0, False, False
     while steps < horizon:
       if e == 0:
         trajectory.append(data.qpos.copy())
-      data.ctrl[:] = np.clip(policy(vec[None], depth[None])[0], -1.0, 1.0)
-      for _ in range(cfg.substeps):
+      action, ref = policy(vec[None], depth[None])[0], np.asarray(ref_fn(phase))
+      for _ in range(cfg.substeps):   # the motor command is feedback at the physics rate, as in MJX
+        data.ctrl[:] = actuation.motor_command(action, ref, data.qpos[qj], data.qvel[vj],
+                                               cfg.actuation)
         mujoco.mj_step(model, data)
       steps += 1
       prev_contacts, contacts = contacts, _contacts(data, geoms)
-      swing = np.asarray(robot_state.update_swing(swing, contacts, prev_contacts))
+      new_swing = np.asarray(robot_state.update_swing(swing, contacts, prev_contacts))
+      phase = np.asarray(reference.advance(phase, env.dt, cfg.reference,
+                                           bool(np.any(new_swing != swing)), new_swing))
+      swing = new_swing
       vec = np.asarray(state_fn(data.qpos, data.qvel, contacts, prev_contacts, swing,
                                 sim.terrain.heights))
       if (steps * cfg.substeps) % env_lib.DEPTH_EVERY == 0:

@@ -63,14 +63,25 @@ def run_config(kind: str = "walk") -> ml_collections.ConfigDict:
   env.depth = "external"
   ppo_cfg = ppo_config()
   if kind == "walk":
-    # The paper's walk policy: flat ground, following the expert motion; guided assistance starts
-    # at full strength and fades per env as episodes succeed (assist.py).
+    # The paper's walk policy: flat ground, following the expert motion. Actions are PD offsets
+    # from the expert motion (actuation.py says why). Guided assistance holds the base up, level
+    # and moving at first and fades per env as episodes succeed (assist.py); the motors' PD loop
+    # already pulls the joints toward the expert motion, so the assistance adds no joint forces.
     env.terrain = "flat"
     env.reward = ml_collections.ConfigDict(dict(name="walk", params=rewards_lib.walk_params()))
+    env.actuation.mode = "pd_residual"
     env.assist.level = 1.0
+    env.assist.joint_kp = 0.0
+    env.assist.joint_kd = 0.0
+    # Gravity topples the robot with ~m g h = 39 kg * 9.8 * 0.9 m = 340 N m/rad of tilt. A tilt
+    # stiffness above that (the default 600 at levels > 0.6) balances the robot for the policy,
+    # which then never learns to: the torque-level run stalled at level ~0.4, where it first had
+    # to. At 250 even full assistance leaves it unstable, only slower to fall (and damped).
+    env.assist.tilt_kp = 250.0
+    ppo_cfg.num_timesteps = 15_000_000
     ppo_cfg.episode_length = 1200     # 20 s: 10-12.2 m at >= 0.6 m/s
     ppo_cfg.num_eval_envs = 64
-    ppo_cfg.num_evals = 41
+    ppo_cfg.num_evals = 16            # an eval (64 x 1200 steps) costs ~1 min here: every ~1M steps
   return ml_collections.ConfigDict(dict(
       kind=kind, env=env, ppo=ppo_cfg, checkpoint_minutes=10.0,
       # First (deterministic, unassisted) Brax eval at or above this success rate is recorded in
@@ -172,6 +183,8 @@ def truncate_csv(path: pathlib.Path, max_step: int) -> None:
 
 CURVES = ((EVAL_CSV, "eval/episode_reward", "eval reward (unassisted)"),
           (EVAL_CSV, "eval/episode_success", "eval success (unassisted)"),
+          (EVAL_CSV, "eval/avg_episode_length", "eval episode length (unassisted, steps)"),
+          (EVAL_CSV, "eval/episode_progress", "eval distance walked (unassisted, m)"),
           (TRAINING_CSV, "episode/success", "training success (assisted)"),
           (TRAINING_CSV, "episode/assist_per_step", "assistance level"))
 
@@ -190,8 +203,12 @@ def plot_curves(run_dir: pathlib.Path, png: pathlib.Path):
   panels = [c for c in CURVES if tables.get(c[0]) and c[1] in tables[c[0]][0]]
   if not panels:
     return
-  fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.2), dpi=110, squeeze=False)
-  for ax, (name, key, title) in zip(axes[0], panels):
+  cols = min(3, len(panels))
+  rows = math.ceil(len(panels) / cols)
+  fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), dpi=110, squeeze=False)
+  for ax in axes.flat[len(panels):]:
+    ax.axis("off")
+  for ax, (name, key, title) in zip(axes.flat, panels):
     rows = tables[name]
     ax.plot([float(r["step"]) for r in rows], [float(r.get(key) or math.nan) for r in rows])
     ax.set_xlabel("env steps")

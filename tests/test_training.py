@@ -1,5 +1,6 @@
-"""train.py's pipeline on a tiny run: checkpoint, resume with the step count carried on, eval,
-and clear errors for missing/corrupt/mismatched checkpoints."""
+"""train.py's pipeline on a tiny Brax PPO run (the walk config: batched depth, assistance, our
+networks): logs, checkpoint, resume with the step count carried on, eval, and clear errors for
+missing/corrupt/mismatched checkpoints."""
 import csv
 import os
 import shutil
@@ -18,8 +19,7 @@ from mjx_setup import training
 
 
 def tiny_config():
-  cfg = training.run_config("walk")
-  cfg.env.depth = "off"
+  cfg = training.run_config("walk")   # depth stays "external": Brax PPO with batched depth
   p = cfg.ppo
   p.num_timesteps, p.num_envs, p.num_eval_envs, p.episode_length = 320, 8, 4, 40
   p.batch_size, p.num_minibatches, p.unroll_length, p.num_updates_per_batch = 8, 2, 5, 1
@@ -49,6 +49,8 @@ def test_run_writes_logs_curve_and_checkpoint(run):
   assert len(rows) == cfg.ppo.num_evals
   for row in rows:   # values under their own column, whatever keys a later eval adds
     assert None not in row and 0.0 <= float(row["eval/episode_success"]) <= 1.0
+    assert np.isfinite(float(row["eval/episode_reward"])) and row["eval/episode_progress"]
+  assert [int(r["step"]) for r in rows] == [0, 320]
   with (out / "training.csv").open() as f:
     training_rows = list(csv.DictReader(f))
   levels = [float(r["episode/assist_per_step"]) for r in training_rows if r.get("episode/assist_per_step")]
@@ -96,6 +98,9 @@ def test_eval_runs_the_checkpoint_in_one_batch(run):
   summary = episodes.summary()
   assert summary["episodes"] == 6 and 0.0 <= summary["distance"] <= 100.0
   assert episodes.steps.max() <= 30
+  state = jax.jit(env.reset)(jax.random.PRNGKey(0))   # the trained policy acts on the obs dict
+  action = policy(jax.tree.map(lambda a: a[None], state.obs), jax.random.PRNGKey(1))
+  assert action.shape == (1, 12) and np.all(np.abs(np.asarray(action)) <= 1.0)
 
 
 def test_missing_corrupt_and_mismatched_checkpoints_are_named(run, tmp_path):

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from brax.envs.base import State
 
+from mjx_setup import actuation
 from mjx_setup import assist
 from mjx_setup import evaluate
 from mjx_setup import export
@@ -174,15 +175,39 @@ def test_export_numpy_and_onnx_match_jax(policy_and_inputs, tmp_path):
     export.NumpyPolicy(tmp_path / "nope.npz")
 
 
+def test_motor_command_modes():
+  p = actuation.default_params()
+  rng = np.random.default_rng(0)
+  action, ref, q, qdot = (rng.normal(size=12).astype(np.float32) for _ in range(4))
+  np.testing.assert_array_equal(actuation.motor_command(2 * action, ref, q, qdot, p),
+                                np.clip(2 * action, -1, 1))              # torque: the action itself
+  p.mode = "pd_residual"
+  np.testing.assert_allclose(actuation.motor_command(np.zeros(12), ref, ref, np.zeros(12), p), 0.0)
+  small = 0.01 * action                                                  # unsaturated: exact PD law
+  expected = p.kp * (ref + p.residual_scale * small - q * 0.01 - ref) - p.kd * 0.01 * qdot
+  np.testing.assert_allclose(actuation.motor_command(small, ref, ref + 0.01 * q, 0.01 * qdot, p),
+                             expected, rtol=1e-5, atol=1e-7)
+  big = actuation.motor_command(action, ref, q + 5.0, qdot, p)
+  assert np.all(big == -1.0)                                             # within the torque limits
+  np.testing.assert_allclose(np.asarray(actuation.motor_command(jnp.asarray(action), ref, q, qdot, p)),
+                             actuation.motor_command(action, ref, q, qdot, p), rtol=1e-6)
+  p.mode = "position"
+  with pytest.raises(ValueError, match="'position'"):
+    actuation.check(p)
+
+
 @pytest.fixture(scope="module")
 def flat_env():
+  """The walk policy's actuation: PD offsets from the expert motion (zero action = follow it)."""
   from mjx_setup import env as env_lib
-  return env_lib.make(terrain="flat", depth="off")
+  config = env_lib.default_config()
+  config.actuation.mode = "pd_residual"
+  return env_lib.make(config, terrain="flat", depth="off")
 
 
 @pytest.fixture(scope="module")
 def zero_torque_rollout(flat_env):
-  """x travelled and first fall step of 4 envs under zero torques, at an assistance level."""
+  """x travelled and first fall step of 4 envs under zero actions, at an assistance level."""
   from mjx_setup import env as env_lib
   venv = env_lib.brax_training.VmapWrapper(flat_env)
 
@@ -205,12 +230,13 @@ def zero_torque_rollout(flat_env):
   return run
 
 
-def test_full_assistance_carries_a_passive_robot_along_the_expert_motion(zero_torque_rollout):
+def test_full_assistance_carries_the_expert_motion_the_open_loop_one_falls(zero_torque_rollout):
   travelled, first_fall = zero_torque_rollout(1.0)
   assert (first_fall == 0).all(), first_fall                  # 4 s without a fall
   assert travelled.min() > 0.5 * reference.speed(REF) * 4.0   # at least half the reference pace
   _, unassisted_fall = zero_torque_rollout(0.0)
-  assert (unassisted_fall > 0).all()                          # the same robot falls without help
+  # The PD-tracked expert motion alone has no balance feedback: the policy has to add it.
+  assert (unassisted_fall > 0).all()
 
 
 def test_native_c_replay_falls_where_mjx_falls(flat_env, zero_torque_rollout):
@@ -219,7 +245,8 @@ def test_native_c_replay_falls_where_mjx_falls(flat_env, zero_torque_rollout):
   result = replay.replay(flat_env, lambda state, depth: np.zeros((1, 12)), jax.random.PRNGKey(0),
                          episodes=4, horizon=240)
   assert result.fell.all() and not result.success.any()
-  # A passive fall is chaotic (and MJX keeps at most 16 contacts): same fall within 10%.
+  # Same PD law, phase clock and starts in C; a fall is chaotic (and MJX keeps at most 16
+  # contacts): same fall step within 10%.
   np.testing.assert_allclose(result.steps, mjx_fall, rtol=0.1)
 
 
