@@ -41,6 +41,8 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
   state_fn = jax.jit(functools.partial(robot_state.build, grid=env.grid, idx=env.idx))
   fell_fn = jax.jit(env.fell)
   ref_fn = jax.jit(lambda phase: reference.joint_targets(phase, cfg.reference))
+  advance_fn = jax.jit(lambda phase, flipped, swing: reference.advance(phase, env.dt, cfg.reference,
+                                                                       flipped, swing))
   qj, vj = env.idx.qpos_joints, env.idx.qvel_joints
   geoms = np.asarray(env.idx.contact_geoms)
   out = {k: np.zeros(episodes) for k in ("success", "distance", "fell", "steps", "speed")}
@@ -66,8 +68,7 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
       steps += 1
       prev_contacts, contacts = contacts, _contacts(data, geoms)
       new_swing = np.asarray(robot_state.update_swing(swing, contacts, prev_contacts))
-      phase = np.asarray(reference.advance(phase, env.dt, cfg.reference,
-                                           bool(np.any(new_swing != swing)), new_swing))
+      phase = np.asarray(advance_fn(phase, np.any(new_swing != swing), new_swing))
       swing = new_swing
       vec = np.asarray(state_fn(data.qpos, data.qvel, contacts, prev_contacts, swing,
                                 sim.terrain.heights))
