@@ -1,6 +1,7 @@
 """Train mjx_setup policies with Brax PPO on the CPU.
 
   python train.py walk                          # default walking policy, flat ground
+  python train.py target --terrain jump         # jump target policy, guided curriculum
   python train.py walk --out runs/walk --resume # continue a stopped run from its last checkpoint
   python train.py walk --num-timesteps 2000000 --num-envs 128 --config my.json
 
@@ -15,13 +16,15 @@ import json
 import pathlib
 import sys
 
-KINDS = ("walk",)
-
-
 def parse_args(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("kind", choices=KINDS, help="which policy to train: walk = the default walking policy")
-  p.add_argument("--out", type=pathlib.Path, default=None, help="run directory (default runs/<kind>)")
+  p.add_argument("kind", choices=("walk", "target"),
+                 help="which policy to train: walk = the default walking policy on flat ground; "
+                      "target = a terrain's target policy (needs --terrain)")
+  p.add_argument("--terrain", default=None,
+                 help="target: the terrain whose target policy to train (jump)")
+  p.add_argument("--out", type=pathlib.Path, default=None,
+                 help="run directory (default runs/walk, runs/target_<terrain>)")
   p.add_argument("--resume", action="store_true",
                  help="continue the run in --out from its latest checkpoint (step count carried on)")
   p.add_argument("--config", default=None,
@@ -35,8 +38,8 @@ def parse_args(argv=None):
   p.add_argument("--no-depth", action="store_true",
                  help="do not render the depth image (the networks then see a blank image)")
   p.add_argument("--assist", type=float, default=None,
-                 help="starting guided-assistance level in [0, 1] (walk default 1; 0 = none); it "
-                      "fades per env as episodes succeed")
+                 help="starting guided-assistance level in [0, 1] (default 1; 0 = none); it "
+                      "fades per env as episodes succeed (curriculum stage 2)")
   p.add_argument("--reset-action-std", type=float, default=None,
                  help="with --resume: set the policy's exploration std (pre-tanh, every state) to "
                       "this value before continuing")
@@ -48,7 +51,9 @@ def main(argv=None):
   args = parse_args(argv)
   from mjx_setup import training  # heavy imports after --help
 
-  cfg = training.load_run_config(args.config, args.kind)
+  if args.kind == "target" and args.terrain is None:
+    raise ValueError("target needs --terrain (one of: jump)")
+  cfg = training.load_run_config(args.config, args.kind, args.terrain)
   for flag, key in (("num_timesteps", "num_timesteps"), ("num_envs", "num_envs"),
                     ("num_evals", "num_evals"), ("seed", "seed")):
     value = getattr(args, flag)
@@ -65,7 +70,8 @@ def main(argv=None):
   if args.print_config:
     print(cfg.to_json(indent=2))
     return 0
-  out = args.out or pathlib.Path("runs") / args.kind
+  out = args.out or pathlib.Path("runs") / (args.kind if args.kind == "walk" else
+                                            f"target_{args.terrain}")
   _, metrics = training.train(cfg, out, resume=args.resume, reset_action_std=args.reset_action_std)
   print(json.dumps({"out": str(out), **{k: metrics[k] for k in sorted(metrics) if k.startswith("eval/episode_")
                                          and not k.endswith("_std")}}))

@@ -1,10 +1,10 @@
 """Guided assistance (stages 1-2 of the guided curriculum, Tidd 2020): forces toward the expert motion.
 
-While a policy is young, PD forces pull its joints toward the expert motion and hold the base up,
-level and moving forward at the reference speed, so episodes last long enough to learn from. Each
+While a policy is young, PD forces pull its joints toward the expert motion and hold the base on
+the expert's height and forward speed and level, so episodes last long enough to learn from. Each
 env carries its own assistance level in [0, 1] (`state.info["assist"]`) that scales every force;
-`AssistWrapper` lowers it after a successful episode and raises it after a failure, so the forces
-fade to zero as the policy succeeds without them. Everything is inside jit.
+the guided curriculum (curriculum.py, stage 2) lowers it after a successful episode and raises it
+after a failure, so the forces fade to zero as the policy succeeds without them. All inside jit.
 
 The forces go into MJX's `qfrc_applied` (generalised forces): the free joint's first three entries
 are a world-frame force on the base, the next three a torque in the base frame, then one torque per
@@ -14,19 +14,18 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 import ml_collections
-from brax.envs.base import State, Wrapper
 
 from mjx_setup import robot_state
 
 
 def default_params() -> ml_collections.ConfigDict:
   return ml_collections.ConfigDict(dict(
-      level=0.0,           # starting level per env; 0 disables assistance (and AssistWrapper)
+      level=0.0,           # starting level per env; 0 = no assistance
       joint_kp=1.0,        # joint stiffness as a fraction of the motor's gear per rad of error
       joint_kd=0.01,       # joint damping, fraction of gear per rad/s (stable on the 1 kg feet)
-      height_kp=2000.0,    # N/m toward the reference base height (2x the weight at 0.2 m sag)
+      height_kp=2000.0,    # N/m toward the expert's base height (2x the weight at 0.2 m sag)
       height_kd=200.0,     # N s/m on vertical speed
-      speed_kp=150.0,      # N per m/s of forward speed below/above the reference, along the heading
+      speed_kp=150.0,      # N per m/s of forward speed below/above the expert's, along the heading
       tilt_kp=600.0,       # N m/rad toward zero pitch and roll
       tilt_kd=60.0,        # N m s/rad on pitch and roll rates
       yaw_kd=30.0,         # N m s/rad on yaw rate (the state has no yaw: hold the heading)
@@ -55,25 +54,3 @@ def forces(qpos, qvel, height, ref_joints, ref_speed, ref_height, gear, idx, par
   qfrc = qfrc.at[0:3].set(jnp.concatenate([push * heading, lift[None]]))
   qfrc = qfrc.at[3:6].set(torque)
   return qfrc.at[idx.qvel_joints].set(joints)
-
-
-class AssistWrapper(Wrapper):
-  """Per-env assistance level: down `success_step` after a success, up `failure_step` otherwise.
-
-  Sits above Brax's EpisodeWrapper (so timeouts count as failures) and below its AutoResetWrapper;
-  the level lives in `state.info`, which the auto-reset keeps.
-  """
-
-  def reset(self, rng):
-    state = self.env.reset(rng)
-    state.info["assist"] = jnp.full(rng.shape[:-1], self.env.unwrapped.config.assist.level)
-    return state
-
-  def step(self, state: State, action) -> State:
-    state = self.env.step(state, action)
-    p = self.env.unwrapped.config.assist
-    done = state.done > 0
-    success = state.metrics["success"] > 0
-    level = state.info["assist"] + jnp.where(success, -p.success_step, p.failure_step)
-    state.info["assist"] = jnp.where(done, jnp.clip(level, 0.0, 1.0), state.info["assist"])
-    return state

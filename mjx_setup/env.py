@@ -11,8 +11,16 @@ restores all of it, and a curriculum changes terrain or difficulty inside jit wi
 Actions become motor torques every physics step (actuation.py): directly (the paper's torques) or
 through a PD loop around the expert motion (reference.py), as `config.actuation.mode` says.
 
-Guided assistance (assist.py): PD forces toward the expert motion scaled by a per-env level in
-`state.info["assist"]`, 0 when absent (an unwrapped or evaluation env).
+The expert motion (reference.py: the walking gait, or jump_reference.py: the jump) drives the
+reference joint angles and base trajectory of the rewards, the PD residual and the assistance.
+
+Guided curriculum (curriculum.py): assistive PD forces toward the expert motion scaled by a per-env
+level in `state.info["assist"]`, and random pushes on the base from `state.info["push_force"]`,
+both 0 when absent (an unwrapped or evaluation env); the terrain difficulty is per env already.
+
+An episode succeeds (`config.success`) by reaching the goal ("goal": the walk policy and the whole
+switching system), or, for a target policy, by tau_theta: the artifact traversed and both feet on
+the ground, held for `settle_steps` control steps without falling ("tau_theta").
 
 Depth refresh under vmap: a per-env `lax.cond` becomes a select that renders every step. `wrap`
 (the `wrap_env_fn` for `brax...ppo.train`) therefore renders once per batch, on a clock shared by all
@@ -33,6 +41,8 @@ from mujoco import mjx
 
 from mjx_setup import actuation as actuation_lib
 from mjx_setup import assist as assist_lib
+from mjx_setup import controller as controller_lib
+from mjx_setup import curriculum as curriculum_lib
 from mjx_setup import depth as depth_lib
 from mjx_setup import oracle as oracle_lib
 from mjx_setup import reference as reference_lib
@@ -63,6 +73,9 @@ def default_config() -> ml_collections.ConfigDict:
       reference=reference_lib.default_params(),   # the expert motion (reward and assistance)
       assist=assist_lib.default_params(),          # guided assistance; level 0 = off
       actuation=actuation_lib.default_params(),    # action -> torques: "torque" or "pd_residual"
+      curriculum=curriculum_lib.default_params(),  # per-env difficulty and pushes (stages 1 and 3)
+      success="goal",            # "goal" (reach terrain.goal_x) or "tau_theta" (a target policy)
+      settle_steps=30,           # "tau_theta" success: control steps it must hold (0.5 s at 60 Hz)
   ))
 
 
@@ -74,7 +87,8 @@ class SimState:
   swing: jax.Array          # (2,) one-hot swing foot (right, left)
   start_x: jax.Array        # ()
   physics_steps: jax.Array  # () int, since the episode started
-  phase: jax.Array          # () expert-motion gait phase in [0, 1) (reference.py)
+  phase: jax.Array          # () expert-motion phase in [0, 1] (reference.py)
+  settled: jax.Array        # () int, consecutive control steps tau_theta has held
 
 
 def _check_config(config):
@@ -87,6 +101,9 @@ def _check_config(config):
     raise ValueError(f"substeps={config.substeps} must divide {DEPTH_EVERY} (20 Hz depth at 120 Hz)")
   rewards_lib.get(config.reward.name)
   actuation_lib.check(config.actuation)
+  reference_lib.motion(config.reference)
+  if config.get("success", "goal") not in ("goal", "tau_theta"):
+    raise ValueError(f"config.success must be 'goal' or 'tau_theta', got {config.success!r}")
 
 
 class BipedEnv(Env):
@@ -106,7 +123,12 @@ class BipedEnv(Env):
     self._sequence = config.terrain == terrain_lib.SEQUENCE
     self._kind = None if self._sequence else terrain_lib.terrain_code(config.terrain)
     self._gear = jnp.asarray(self.mj_model.actuator_gear[:, 0], jnp.float32)
-    self._ref_speed = reference_lib.speed(config.reference)
+    self._motion = reference_lib.motion(config.reference)
+    target_reference = config.get("target_reference")
+    self._target_motion = reference_lib.motion(target_reference) if target_reference else None
+    if self._target_motion is not None:
+      self._target_reward_fn = rewards_lib.get(config.target_reward.name)[0]
+    self._success = config.get("success", "goal")
     data = mujoco.MjData(self.mj_model)
     self._data0 = mjx.put_data(self.mj_model, data)
 
@@ -160,12 +182,17 @@ class BipedEnv(Env):
     contacts = self._contacts(data)
     sim = SimState(data=data, terrain=terrain, contacts=contacts,
                    swing=jnp.array([1.0, 0.0]), start_x=x, physics_steps=jnp.zeros((), jnp.int32),
-                   phase=jnp.zeros(()))
+                   phase=jnp.zeros(()), settled=jnp.zeros((), jnp.int32))
     vec = self._robot_state(sim, contacts)
     obs = {"state": vec, "pixels/depth": self._depth_or_blank(sim)}
-    _, terms = self._reward(vec, vec, jnp.zeros(self.action_size), x, x, jnp.array(False), sim.phase)
+    _, terms = self._reward(sim, vec, vec, jnp.zeros(self.action_size), x, jnp.array(False),
+                            jnp.array(False))
     metrics = {"progress": jnp.zeros(()), "success": jnp.zeros(()), "fell": jnp.zeros(()),
-               "assist_per_step": jnp.zeros(()), **{f"reward/{k}": jnp.zeros(()) for k in terms}}
+               "tau_theta": jnp.zeros(()), "assist_per_step": jnp.zeros(()),
+               "difficulty_per_step": terrain.difficulty * jnp.ones(()), "push_per_step": jnp.zeros(()),
+               **{f"reward/{k}": jnp.zeros(()) for k in terms}}
+    if self._target_motion is not None:
+      metrics["target_reward"] = jnp.zeros(())
     return State(pipeline_state=sim, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
                  metrics=metrics, info={})
 
@@ -174,18 +201,23 @@ class BipedEnv(Env):
       raise ValueError(f"action has shape {tuple(action.shape)}, expected ({self.action_size},)")
     sim: SimState = state.pipeline_state
     model = self._model_for(sim.terrain)
-    # Guided assistance: 0 unless an AssistWrapper set a level.
+    # Guided curriculum: no assistance and no push unless a GuidedCurriculumWrapper set them.
     level = state.info.get("assist", jnp.zeros(()))
-    ref_joints = reference_lib.joint_targets(sim.phase, self.config.reference)
-    terrain_z = sim.data.qpos[2] - state.obs["state"][robot_state.SLICES["height"]]
+    push = state.info.get("push_force", jnp.zeros(3))
+    role = state.info.get("role", controller_lib.DEFAULT)
+    ref_joints, ref_height, ref_speed, above_terrain = self._expert(sim.phase, role)
+    # The gait's base height is above the terrain under the robot; the jump's above the start ground.
+    ground_z = jnp.where(above_terrain,
+                         sim.data.qpos[2] - state.obs["state"][robot_state.SLICES["height"]], 0.0)
 
     def physics(data, _):
       # Both the motor command (actuation.py) and the assistance are feedback at the physics rate.
       q, qdot = data.qpos[self.idx.qpos_joints], data.qvel[self.idx.qvel_joints]
       ctrl = actuation_lib.motor_command(action, ref_joints, q, qdot, self.config.actuation)
       qfrc = level * assist_lib.forces(
-          data.qpos, data.qvel, data.qpos[2] - terrain_z, ref_joints, self._ref_speed,
-          self.config.reference.base_height, self._gear, self.idx, self.config.assist)
+          data.qpos, data.qvel, data.qpos[2] - ground_z, ref_joints, ref_speed, ref_height,
+          self._gear, self.idx, self.config.assist)
+      qfrc = qfrc.at[0:3].add(push)
       return mjx.step(model, data.replace(ctrl=ctrl, qfrc_applied=qfrc)), None
 
     data, _ = jax.lax.scan(physics, sim.data, None, length=self.config.substeps)
@@ -193,15 +225,19 @@ class BipedEnv(Env):
     data = data.replace(qfrc_applied=jnp.zeros_like(data.qfrc_applied))
     contacts = self._contacts(data)
     swing = robot_state.update_swing(sim.swing, contacts, sim.contacts)
-    phase = reference_lib.advance(sim.phase, self.dt, self.config.reference,
-                                  jnp.any(swing != sim.swing), swing)
+    phase = self._advance(sim.phase, jnp.any(swing != sim.swing), swing, role)
     new = sim.replace(data=data, contacts=contacts, swing=swing, phase=phase,
                       physics_steps=sim.physics_steps + self.config.substeps)
     vec = self._robot_state(new, sim.contacts)
     fell = self.fell(vec)
+    tau_theta = self.tau_theta(new) & ~fell
+    new = new.replace(settled=jnp.where(tau_theta, sim.settled + 1, 0))
     x, prev_x = data.qpos[0], sim.data.qpos[0]
-    success = (x >= sim.terrain.goal_x) & ~fell
-    reward, terms = self._reward(vec, state.obs["state"], ctrl, x, prev_x, fell, phase)
+    if self._success == "goal":
+      success = (x >= sim.terrain.goal_x) & ~fell
+    else:
+      success = new.settled >= self.config.settle_steps
+    reward, terms = self._reward(new, vec, state.obs["state"], ctrl, prev_x, fell, tau_theta, role)
     depth = state.obs["pixels/depth"]
     if self.config.depth == "inline":
       depth = jax.lax.cond(new.physics_steps % DEPTH_EVERY == 0,
@@ -209,12 +245,47 @@ class BipedEnv(Env):
     obs = {"state": vec, "pixels/depth": depth}
     # Update, not replace: wrappers (Brax's EvalWrapper) add their own metric keys.
     metrics = {**state.metrics, "progress": x - prev_x, "success": success.astype(jnp.float32),
-               "fell": fell.astype(jnp.float32), "assist_per_step": level * jnp.ones(()),
+               "fell": fell.astype(jnp.float32), "tau_theta": tau_theta.astype(jnp.float32),
+               "assist_per_step": level * jnp.ones(()),
+               "difficulty_per_step": sim.terrain.difficulty * jnp.ones(()),
+               "push_per_step": state.info.get("push_level", jnp.zeros(())) * jnp.ones(()),
                **{f"reward/{k}": v for k, v in terms.items()}}
+    if self._target_motion is not None:
+      metrics["target_reward"] = self._target_reward(new, vec, state.obs["state"], ctrl, prev_x,
+                                                     fell, tau_theta, role)
     done = (fell | success).astype(jnp.float32)
     return state.replace(pipeline_state=new, obs=obs, reward=reward, done=done, metrics=metrics)
 
   # -- pieces ----------------------------------------------------------------------------------
+  def _motions(self, role):
+    """[(motion module, its params, weight)]: the expert motion(s) and whether each drives now.
+
+    A system env (`config.target_reference`, see system.py) runs the default motion for the
+    default and setup policies and the target's motion while the target policy acts (`role`)."""
+    own = [(self._motion, self.config.reference, True)]
+    if self._target_motion is None:
+      return own
+    is_target = role == controller_lib.TARGET
+    return [(self._motion, self.config.reference, ~is_target),
+            (self._target_motion, self.config.target_reference, is_target)]
+
+  def _expert(self, phase, role):
+    """(joint angles, base height, forward speed, height is above terrain) of the acting motion."""
+    out = None
+    for motion, params, on in self._motions(role):
+      joints = motion.joint_targets(phase, params)
+      height, speed = motion.base_targets(phase, params)
+      now = (joints, height, speed, jnp.asarray(motion.HEIGHT_ABOVE_TERRAIN))
+      out = now if out is None else jax.tree.map(lambda a, b: jnp.where(on, a, b), now, out)
+    return out
+
+  def _advance(self, phase, swing_flipped, swing, role):
+    out = None
+    for motion, params, on in self._motions(role):
+      now = motion.advance(phase, self.dt, params, swing_flipped, swing)
+      out = now if out is None else jnp.where(on, now, out)
+    return out
+
   def _model_for(self, terrain: terrain_lib.Terrain):
     return self.mjx_model.replace(hfield_data=terrain_lib.to_hfield_data(terrain.heights, self.grid))
 
@@ -233,11 +304,32 @@ class BipedEnv(Env):
             | (jnp.abs(vec[s["pitch"]]) > self.config.max_tilt)
             | (jnp.abs(vec[s["roll"]]) > self.config.max_tilt))
 
-  def _reward(self, vec, prev_vec, action, x, prev_x, fell, phase):
+  def tau_theta(self, sim: SimState) -> jax.Array:
+    """The target policy's termination: every sole sphere past the end of the next artifact the
+    robot was on (the oracle's last passed one, else the first) and both feet in contact."""
+    feet_x = sim.data.geom_xpos[jnp.asarray(self.idx.contact_geoms), 0]
+    return oracle_lib.traversed(sim.terrain, feet_x) & robot_state.both_feet_down(sim.contacts)
+
+  def _reward(self, sim: SimState, vec, prev_vec, action, prev_x, fell, tau_theta,
+              role=controller_lib.DEFAULT):
+    ref_joints, ref_height, ref_speed, _ = self._expert(sim.phase, role)
     inputs = rewards_lib.RewardInputs(
-        state=vec, prev_state=prev_vec, action=action, base_x=x, prev_base_x=prev_x, dt=self.dt,
-        fell=fell, ref_joints=reference_lib.joint_targets(phase, self.config.reference))
+        state=vec, prev_state=prev_vec, action=action, base_x=sim.data.qpos[0], prev_base_x=prev_x,
+        dt=self.dt, fell=fell, ref_joints=ref_joints, base_z=sim.data.qpos[2],
+        ref_height=ref_height, ref_speed=ref_speed, tau_theta=tau_theta)
     return self._reward_fn(inputs, self.config.reward.params)
+
+  def _target_reward(self, sim: SimState, vec, prev_vec, action, prev_x, fell, tau_theta, role):
+    """A system env's step scored by the target policy's own reward: its motion at its own clock
+    while it acts, else at its start (the reward r_t that setup-policy rewards build on)."""
+    tref = self.config.target_reference
+    phase = jnp.where(role == controller_lib.TARGET, sim.phase, 0.0)
+    height, speed = self._target_motion.base_targets(phase, tref)
+    inputs = rewards_lib.RewardInputs(
+        state=vec, prev_state=prev_vec, action=action, base_x=sim.data.qpos[0], prev_base_x=prev_x,
+        dt=self.dt, fell=fell, ref_joints=self._target_motion.joint_targets(phase, tref),
+        base_z=sim.data.qpos[2], ref_height=height, ref_speed=speed, tau_theta=tau_theta)
+    return self._target_reward_fn(inputs, self.config.target_reward.params)[0]
 
   def render_depth(self, sim: SimState) -> jax.Array:
     """This env's (48, 48, 1) depth image now."""
@@ -278,16 +370,16 @@ class BatchedDepthWrapper(Wrapper):
 
 def wrap(env: BipedEnv, episode_length: int = 1000, action_repeat: int = 1,
          randomization_fn=None):
-  """`wrap_env_fn` for brax...ppo.train: vmap, batched 20 Hz depth, episodes, guided assistance
-  (when config.assist.level > 0; see assist.py), auto-reset."""
+  """`wrap_env_fn` for brax...ppo.train: vmap, batched 20 Hz depth, episodes, the guided curriculum
+  (when it has anything to do; see curriculum.py), auto-reset."""
   if randomization_fn is not None:
     raise ValueError("domain randomisation is not supported by mjx_setup.env.wrap")
   wrapped = brax_training.VmapWrapper(env)
   if env.config.depth == "external":
     wrapped = BatchedDepthWrapper(wrapped)
   wrapped = brax_training.EpisodeWrapper(wrapped, episode_length, action_repeat)
-  if env.config.assist.level > 0:
-    wrapped = assist_lib.AssistWrapper(wrapped)
+  if curriculum_lib.active(env.config):
+    wrapped = curriculum_lib.GuidedCurriculumWrapper(wrapped)
   return brax_training.AutoResetWrapper(wrapped)
 
 

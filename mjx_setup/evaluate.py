@@ -1,11 +1,13 @@
 """Batched evaluation: N episodes in one jitted rollout from the env's start distribution.
 
-Success % = episodes that reached the terrain's goal without falling; Distance % = the share of the
-start-to-goal length covered (capped at 100), averaged over episodes.
+Success % = episodes that succeeded as the env defines it (reached the terrain's goal without
+falling; for a target policy, tau_theta held); Distance % = the share of the start-to-goal length
+covered (capped at 100), averaged over episodes, where a target policy's goal is the end of its
+artifact (it hands back to the walk policy there).
 """
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Callable, NamedTuple, Optional, Tuple
 
 import jax
 import jax.numpy as jnp
@@ -42,21 +44,31 @@ def rollout(env: env_lib.BipedEnv, policy: Callable, key: jax.Array, episodes: i
 
   Each env stops at its first done (fall or goal) and is frozen from then on.
   """
+  return run(env, lambda state, k: (policy(state.obs, k), state), key, episodes, horizon)[0]
+
+
+def run(env: env_lib.BipedEnv, act: Callable, key: jax.Array, episodes: int, horizon: int,
+        info: Optional[dict] = None) -> Tuple[Episodes, dict]:
+  """`rollout` for an actor that sees the whole batched state: `act(state, key) -> (action, state)`
+  may also update the state (system.py keeps each env's policy role in `state.info`). `info` is
+  added to the reset state's info; returns the episodes and the final info (of each env's end)."""
   if episodes < 1 or horizon < 1:
     raise ValueError(f"need episodes >= 1 and horizon >= 1, got {episodes}, {horizon}")
   wrapped = env_lib.BatchedDepthWrapper(env_lib.brax_training.VmapWrapper(env)) \
       if env.config.depth == "external" else env_lib.brax_training.VmapWrapper(env)
 
   @jax.jit
-  def run(key):
+  def go(key):
     k_act = jax.random.split(key)[1]
     state = wrapped.reset(start_keys(key, episodes))
+    state.info.update(info or {})
     start_x = state.pipeline_state.start_x
-    goal_x = state.pipeline_state.terrain.goal_x
+    terrain = state.pipeline_state.terrain
+    goal_x = terrain.artifact_end[:, 0] if env.config.get("success") == "tau_theta" else terrain.goal_x
 
     def body(carry, k):
       state, alive, steps, x_max = carry
-      action = policy(state.obs, k)
+      action, state = act(state, k)
       nxt = wrapped.step(state, action)
       # Frozen envs keep their last state (so metrics stay those of the ending step).
       nxt = jax.tree.map(lambda a, b: jnp.where(alive.reshape((-1,) + (1,) * (a.ndim - 1)), a, b),
@@ -73,8 +85,10 @@ def rollout(env: env_lib.BipedEnv, policy: Callable, key: jax.Array, episodes: i
     distance = jnp.clip((x_max - start_x) / (goal_x - start_x), 0.0, 1.0)
     x_end = state.pipeline_state.data.qpos[:, 0]
     speed = (x_end - start_x) / jnp.maximum(steps, 1) / env.dt
-    return success, distance, fell, steps, speed, qpos0, state.pipeline_state.terrain.heights[0]
+    return (success, distance, fell, steps, speed, qpos0, state.pipeline_state.terrain.heights[0]), \
+        {k: state.info[k] for k in (info or {})}
 
-  out = [np.asarray(a) for a in run(key)]
+  episodes_out, final_info = go(key)
+  out = [np.asarray(a) for a in episodes_out]
   out[5] = out[5][:max(int(out[3][0]), 1)]   # episode 0 until its end
-  return Episodes(*out)
+  return Episodes(*out), {k: np.asarray(v) for k, v in final_info.items()}

@@ -34,3 +34,16 @@ def read(terrain: terrain_lib.Terrain, base_x, detection_distance: float = DETEC
   distance = jnp.where(index < k, jnp.maximum(terrain.artifact_start[safe] - base_x, 0.0), jnp.inf)
   return OracleReading(index=index, kind=kind, distance=distance,
                        detected=distance <= detection_distance, passed=passed)
+
+
+def traversed(terrain: terrain_lib.Terrain, feet_x) -> jax.Array:
+  """() bool: every foot point in `feet_x` is past the end of the artifact the robot last reached.
+
+  That artifact is the last one whose start is behind the rearmost foot point (the first artifact
+  while none is), so the answer stays true on the flat ground after an artifact until the next.
+  """
+  rear = jnp.min(feet_x)
+  real = terrain.artifact_type != terrain_lib.FLAT
+  reached = real & (terrain.artifact_start <= rear)
+  last = jnp.where(reached.any(), terrain.artifact_type.shape[0] - 1 - jnp.argmax(reached[::-1]), 0)
+  return real[last] & (rear >= terrain.artifact_end[last])

@@ -14,6 +14,10 @@ The step length is 2 * leg * sin(hip_amplitude) and one step takes period / 2, w
 reference forward speed `speed`. The env snaps the clock to the start of a half cycle when the
 robot's swing flag flips (the swing foot touched down), so the reference stays in step with the
 robot's own footfalls, which the policy observes through its swing flags and contacts.
+
+`motion(params)` picks the module of an expert motion by `params.motion`: this gait ("walk") or the
+jump over the block (jump_reference.py, "jump"); both have `joint_targets`, `advance` and
+`base_targets`, so the env, the rewards, the assistance and the C replay do not care which.
 """
 from __future__ import annotations
 
@@ -24,10 +28,12 @@ import numpy as np
 from mjx_setup import robot
 
 LEG_LENGTH = 0.83   # hip to sole (m): thigh 0.4 + shin 0.43
+HEIGHT_ABOVE_TERRAIN = True   # base_targets' height is above the terrain under the robot
 
 
 def default_params() -> ml_collections.ConfigDict:
   return ml_collections.ConfigDict(dict(
+      motion="walk",
       period=0.8,           # s per stride (two steps): an unhurried human-like cadence
       hip_amplitude=0.2,    # rad: 0.33 m steps with 0.83 m legs
       hip_lift=0.35,        # rad of extra thigh flexion mid-swing (foot clearance)
@@ -40,6 +46,23 @@ def default_params() -> ml_collections.ConfigDict:
 def speed(params) -> float:
   """Reference forward speed (m/s): one step length per half period."""
   return 2.0 * LEG_LENGTH * float(np.sin(params.hip_amplitude)) / (0.5 * params.period)
+
+
+def base_targets(phase, params):
+  """(base height above the ground (m), forward speed (m/s)) of the gait: constant."""
+  return jnp.full_like(phase, params.base_height), jnp.full_like(phase, speed(params))
+
+
+def motion(params):
+  """The module of the expert motion `params` describe (this one, or jump_reference)."""
+  name = params.get("motion", "walk")   # configs from before the jump motion have no name
+  if name == "walk":
+    import sys
+    return sys.modules[__name__]
+  if name == "jump":
+    from mjx_setup import jump_reference
+    return jump_reference
+  raise ValueError(f"unknown expert motion {name!r}; expected 'walk' or 'jump'")
 
 
 def _leg(u, swing: bool, params):

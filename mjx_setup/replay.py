@@ -40,9 +40,10 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
   starts = jax.jit(jax.vmap(env.reset))(evaluate.start_keys(key, episodes))
   state_fn = jax.jit(functools.partial(robot_state.build, grid=env.grid, idx=env.idx))
   fell_fn = jax.jit(env.fell)
-  ref_fn = jax.jit(lambda phase: reference.joint_targets(phase, cfg.reference))
-  advance_fn = jax.jit(lambda phase, flipped, swing: reference.advance(phase, env.dt, cfg.reference,
-                                                                       flipped, swing))
+  motion = reference.motion(cfg.reference)
+  ref_fn = jax.jit(lambda phase: motion.joint_targets(phase, cfg.reference))
+  advance_fn = jax.jit(lambda phase, flipped, swing: motion.advance(phase, env.dt, cfg.reference,
+                                                                    flipped, swing))
   qj, vj = env.idx.qpos_joints, env.idx.qvel_joints
   geoms = np.asarray(env.idx.contact_geoms)
   out = {k: np.zeros(episodes) for k in ("success", "distance", "fell", "steps", "speed")}

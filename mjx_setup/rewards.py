@@ -24,6 +24,10 @@ class RewardInputs(NamedTuple):
   dt: float               # control period (s)
   fell: jax.Array         # () bool, the step ended in a fall
   ref_joints: jax.Array   # (12,) the expert motion's joint angles now (reference.joint_targets)
+  base_z: jax.Array = 0.0      # () world z of the torso frame after the step
+  ref_height: jax.Array = 0.0  # () the expert motion's base height now (reference.base_targets)
+  ref_speed: jax.Array = 0.0   # () the expert motion's forward speed now
+  tau_theta: jax.Array = False  # () bool, the target policy's termination holds (env.tau_theta)
 
 
 RewardFn = Callable[[RewardInputs, ml_collections.ConfigDict], Tuple[jax.Array, Dict[str, jax.Array]]]
@@ -96,9 +100,56 @@ def walk(inputs: RewardInputs, params) -> Tuple[jax.Array, Dict[str, jax.Array]]
   return sum(terms.values()), terms
 
 
+def jump_params() -> ml_collections.ConfigDict:
+  return ml_collections.ConfigDict(dict(
+      pose=0.5,            # follow the expert jump's joint angles: exp(-pose_scale * sum sq. error)
+      pose_scale=2.0,
+      base_height=0.6,     # exp(-((z - z_ref) / height_tol)^2): crouch, take off, fly as the expert
+      height_tol=0.15,     #   m; the flight's height is what carries the feet over the block
+      velocity=0.4,        # exp(-((vx - v_ref) / velocity_tol)^2): the expert's run-up and flight speed
+      velocity_tol=0.5,    #   m/s
+      forward=0.3,         # world-x progress speed (m/s), capped at max_speed: get over the block
+      max_speed=2.0,       #   m/s
+      upright=0.5,         # exp(-(pitch^2 + roll^2) / upright_tol^2): land on the feet, not the face
+      upright_tol=0.3,     #   rad
+      alive=0.2,           # per step not fallen
+      landed=1.0,          # per step tau_theta holds (past the block, both feet down): the goal;
+                           #   the episode succeeds after env.settle_steps of it
+      effort=0.02,         # mean squared normalised torque
+      lateral=0.1,         # |sideways speed| (m/s): jump straight
+  ))
+
+
+def jump(inputs: RewardInputs, params) -> Tuple[jax.Array, Dict[str, jax.Array]]:
+  """The jump target policy's "original" reward (issue 4): expert-jump tracking + progress + landing.
+
+  Kept as a named reward so the setup-policy rewards can evaluate the target's reward on any state.
+  """
+  s = robot_state.SLICES
+  state = inputs.state
+  progress_speed = (inputs.base_x - inputs.prev_base_x) / inputs.dt
+  vx, vy = state[s["lin_vel"]][0], state[s["lin_vel"]][1]
+  pose_error = jnp.sum(jnp.square(state[s["joint_pos"]] - inputs.ref_joints))
+  tilt = jnp.square(state[s["pitch"]]) + jnp.square(state[s["roll"]])
+  terms = dict(
+      pose=params.pose * jnp.exp(-params.pose_scale * pose_error),
+      base_height=params.base_height * jnp.exp(
+          -jnp.square((inputs.base_z - inputs.ref_height) / params.height_tol)),
+      velocity=params.velocity * jnp.exp(-jnp.square((vx - inputs.ref_speed) / params.velocity_tol)),
+      forward=params.forward * jnp.minimum(progress_speed, params.max_speed),
+      upright=params.upright * jnp.exp(-tilt / params.upright_tol ** 2),
+      alive=params.alive * (1.0 - jnp.asarray(inputs.fell, jnp.float32)),
+      landed=params.landed * jnp.asarray(inputs.tau_theta, jnp.float32),
+      effort=-params.effort * jnp.mean(jnp.square(inputs.action)),
+      lateral=-params.lateral * jnp.abs(vy),
+  )
+  return sum(terms.values()), terms
+
+
 REWARDS: Dict[str, Tuple[RewardFn, Callable[[], ml_collections.ConfigDict]]] = {
     "progress": (progress, progress_params),
     "walk": (walk, walk_params),
+    "jump": (jump, jump_params),
 }
 
 

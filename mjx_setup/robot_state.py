@@ -49,6 +49,11 @@ def contact_flags(contact_geom, contact_dist, sphere_ids: np.ndarray):
   return xp.any(is_sphere & touching[:, None], axis=0).astype(xp.float32)
 
 
+def both_feet_down(contacts):
+  """() bool: each foot has some sole sphere in contact (contacts: (8,), right foot then left)."""
+  return jnp.all(contacts.reshape(2, 4).max(axis=1) > 0)
+
+
 def update_swing(swing, contacts, prev_contacts):
   """Flip the one-hot swing flags when the swing foot touches down (no contact before, some now)."""
   feet_now = contacts.reshape(2, 4).max(axis=1)

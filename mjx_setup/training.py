@@ -22,7 +22,9 @@ from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import train as ppo
 
 from mjx_setup import checkpoints
+from mjx_setup import curriculum as curriculum_lib
 from mjx_setup import env as env_lib
+from mjx_setup import jump_reference
 from mjx_setup import networks
 from mjx_setup import rewards as rewards_lib
 
@@ -58,10 +60,51 @@ def ppo_config() -> ml_collections.ConfigDict:
   ))
 
 
-def run_config(kind: str = "walk") -> ml_collections.ConfigDict:
+KINDS = ("walk", "target")
+TARGET_TERRAINS = ("jump",)   # terrains with an expert motion for a target policy
+
+
+def run_config(kind: str = "walk", terrain: Optional[str] = None) -> ml_collections.ConfigDict:
+  """The paper-default run config of a policy: "walk", or "target" on a `terrain` (TARGET_TERRAINS)."""
+  if kind not in KINDS:
+    raise ValueError(f"unknown policy kind {kind!r}; expected one of {KINDS}")
+  if kind == "target" and terrain not in TARGET_TERRAINS:
+    raise ValueError(f"no target policy for terrain {terrain!r}; target terrains: {TARGET_TERRAINS}")
+  if kind == "walk" and terrain not in (None, "flat"):
+    raise ValueError(f"the walk policy trains on flat ground, not terrain {terrain!r}")
   env = env_lib.default_config()
   env.depth = "external"
   ppo_cfg = ppo_config()
+  if kind == "target":
+    # The jump target policy (issue 4): from a standing start 0.5-0.7 m before the block, follow the
+    # expert jump (jump_reference.py) over it and land; success is tau_theta held for 0.5 s. Same
+    # action space as the walk policy (PD offsets), around its own expert motion.
+    env.terrain = terrain
+    env.difficulty = 1.0                     # what it is judged on (the eval env)
+    env.start_x = (0.5, 0.7)
+    env.success = "tau_theta"
+    env.reward = ml_collections.ConfigDict(dict(name="jump", params=rewards_lib.jump_params()))
+    env.reference = jump_reference.default_params()
+    env.actuation.mode = "pd_residual"
+    # Guided curriculum: stage 1 raises the block from 0.1 m under full assistance, stage 2 fades
+    # it, stage 3 pushes. A jump needs a stronger base assistance than walking: at the walk's
+    # height/speed gains (2000 N/m, 150 N s/m) the assisted expert hit the block's face in a MuJoCo C
+    # probe, at these it clears the 0.5 m block and lands standing. Tilt stays below gravity's
+    # toppling stiffness (see the walk config).
+    env.assist.level = 1.0
+    env.assist.joint_kp = 0.0
+    env.assist.joint_kd = 0.0
+    env.assist.tilt_kp = 250.0
+    env.assist.height_kp = 8000.0
+    env.assist.height_kd = 800.0
+    env.assist.speed_kp = 600.0
+    env.curriculum.difficulty = 0.2
+    env.curriculum.difficulty_step = 0.1
+    env.curriculum.push_step = 0.1
+    ppo_cfg.num_timesteps = 30_000_000
+    ppo_cfg.episode_length = 180      # 3 s: the 1.6 s jump, 0.5 s settled and some slack
+    ppo_cfg.num_eval_envs = 64
+    ppo_cfg.num_evals = 30            # an eval is 64 x 180 steps: cheap
   if kind == "walk":
     # The paper's walk policy: flat ground, following the expert motion. Actions are PD offsets
     # from the expert motion (actuation.py says why). Guided assistance holds the base up, level
@@ -83,10 +126,10 @@ def run_config(kind: str = "walk") -> ml_collections.ConfigDict:
     ppo_cfg.num_eval_envs = 64
     ppo_cfg.num_evals = 16            # an eval (64 x 1200 steps) costs ~1 min here: every ~1M steps
   return ml_collections.ConfigDict(dict(
-      kind=kind, env=env, ppo=ppo_cfg, checkpoint_minutes=10.0,
+      kind=kind, terrain=env.terrain, env=env, ppo=ppo_cfg, checkpoint_minutes=10.0,
       # First (deterministic, unassisted) Brax eval at or above this success rate is recorded in
-      # the manifest as time_to_criterion: issue 3's "time to walk".
-      success_criterion=0.95))
+      # the manifest as time_to_criterion: issue 3's "time to walk" (95%), issue 4's 90% jumps.
+      success_criterion=0.95 if kind == "walk" else 0.9))
 
 
 def network_factory(cfg: ml_collections.ConfigDict):
@@ -94,9 +137,12 @@ def network_factory(cfg: ml_collections.ConfigDict):
 
 
 def eval_env_config(env_cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
-  """The env a policy is judged on: the training env without assistance."""
+  """The env a policy is judged on: the training env at its difficulty without the curriculum
+  (no assistance, no pushes)."""
   cfg = env_cfg.copy_and_resolve_references()
   cfg.assist.level = 0.0
+  if "curriculum" in cfg:
+    cfg.curriculum = curriculum_lib.default_params()
   return cfg
 
 
@@ -134,7 +180,8 @@ class RunLogger:
                           eval_success=f"{row.get('eval/episode_success', math.nan):.2f}")
     else:
       self.postfix.update(steps_per_s=f"{row.get('episode/sps', math.nan):,.0f}",
-                          assist=f"{row.get('episode/assist_per_step', math.nan):.2f}")
+                          assist=f"{row.get('episode/assist_per_step', math.nan):.2f}",
+                          difficulty=f"{row.get('episode/difficulty_per_step', math.nan):.2f}")
     self.bar.update(step - self.bar.n)
     self.bar.set_postfix(self.postfix)
 
@@ -186,7 +233,9 @@ CURVES = ((EVAL_CSV, "eval/episode_reward", "eval reward (unassisted)"),
           (EVAL_CSV, "eval/avg_episode_length", "eval episode length (unassisted, steps)"),
           (EVAL_CSV, "eval/episode_progress", "eval distance walked (unassisted, m)"),
           (TRAINING_CSV, "episode/success", "training success (assisted)"),
-          (TRAINING_CSV, "episode/assist_per_step", "assistance level"))
+          (TRAINING_CSV, "episode/assist_per_step", "assistance level"),
+          (TRAINING_CSV, "episode/difficulty_per_step", "curriculum: terrain difficulty"),
+          (TRAINING_CSV, "episode/push_per_step", "curriculum: push level"))
 
 
 def plot_curves(run_dir: pathlib.Path, png: pathlib.Path):
@@ -272,6 +321,17 @@ def with_action_std(policy_params, std: float):
                                     bias.at[half:].set(raw))
 
 
+def resume_curriculum(env_cfg: ml_collections.ConfigDict, training_metrics: dict) -> None:
+  """Starts a resumed run's curriculum at the last logged mean levels (Brax hands back no env
+  state, so per-env levels are lost): assistance no higher, difficulty and pushes no lower."""
+  env_cfg.assist.level = min(env_cfg.assist.level,
+                             training_metrics.get("episode/assist_per_step", env_cfg.assist.level))
+  c = env_cfg.get("curriculum")
+  if c is not None:
+    c.difficulty = max(c.difficulty, training_metrics.get("episode/difficulty_per_step", c.difficulty))
+    c.push = max(c.push, training_metrics.get("episode/push_per_step", c.push))
+
+
 def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = False,
           progress: bool = True, reset_action_std: Optional[float] = None):
   """Trains (or resumes) the run in `out`; returns the final params and the last eval metrics.
@@ -289,9 +349,7 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
   if resume:
     manifest = checkpoints.read_manifest(latest)
     start_step, start_wall = int(manifest["env_steps"]), float(manifest["wall_clock_s"])
-    # Assistance continues from the last logged mean level (Brax does not hand back env state).
-    cfg.env.assist.level = min(cfg.env.assist.level,
-                               manifest.get("training_metrics", {}).get("episode/assist_per_step", 1.0))
+    resume_curriculum(cfg.env, manifest.get("training_metrics", {}))
   env = env_lib.BipedEnv(cfg.env)
   if resume:
     restore = checkpoints.load(latest, like=initial_params(cfg, env))
@@ -353,9 +411,11 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
   return params, last["metrics"]
 
 
-def load_run_config(path: Optional[str], kind: str) -> ml_collections.ConfigDict:
-  """The default run config of `kind`, with the overrides of a JSON file (nested like it)."""
-  cfg = run_config(kind)
+def load_run_config(path: Optional[str], kind: str, terrain: Optional[str] = None
+                    ) -> ml_collections.ConfigDict:
+  """The default run config of `kind` (on `terrain`), with the overrides of a JSON file (nested
+  like it)."""
+  cfg = run_config(kind, terrain)
   if path:
     file = pathlib.Path(path)
     if not file.is_file():

@@ -1,6 +1,6 @@
-"""train.py's pipeline on a tiny Brax PPO run (the walk config: batched depth, assistance, our
-networks): logs, checkpoint, resume with the step count carried on, eval, and clear errors for
-missing/corrupt/mismatched checkpoints."""
+"""train.py's pipeline on a tiny Brax PPO run (the jump target config: batched depth, the guided
+curriculum, our networks; the walk config differs only in its env): logs, checkpoint, resume with the
+step count carried on, eval, and clear errors for missing/corrupt/mismatched checkpoints."""
 import csv
 import os
 import shutil
@@ -19,7 +19,7 @@ from mjx_setup import training
 
 
 def tiny_config():
-  cfg = training.run_config("walk")   # depth stays "external": Brax PPO with batched depth
+  cfg = training.run_config("target", "jump")   # depth stays "external": batched depth
   p = cfg.ppo
   p.num_timesteps, p.num_envs, p.num_eval_envs, p.episode_length = 320, 8, 4, 40
   p.batch_size, p.num_minibatches, p.unroll_length, p.num_updates_per_batch = 8, 2, 5, 1
@@ -31,7 +31,7 @@ def tiny_config():
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-  out = tmp_path_factory.mktemp("walk")
+  out = tmp_path_factory.mktemp("target_jump")
   cfg = tiny_config()
   training.train(cfg, out, progress=True)
   first = checkpoints.read_manifest(out / "latest")
@@ -53,8 +53,12 @@ def test_run_writes_logs_curve_and_checkpoint(run):
   assert [int(r["step"]) for r in rows] == [0, 320]
   with (out / "training.csv").open() as f:
     training_rows = list(csv.DictReader(f))
-  levels = [float(r["episode/assist_per_step"]) for r in training_rows if r.get("episode/assist_per_step")]
-  assert levels and all(0.0 <= v <= 1.0 for v in levels)
+  for key in ("episode/assist_per_step", "episode/difficulty_per_step", "episode/push_per_step"):
+    levels = [float(r[key]) for r in training_rows if r.get(key)]
+    assert levels and all(0.0 <= v <= 1.0 for v in levels), key
+  # Stage 1 of the curriculum: the block starts at difficulty 0.2 and moves from there.
+  assert any(float(r["episode/difficulty_per_step"]) <= 0.2 + 1e-6 for r in training_rows
+             if r.get("episode/difficulty_per_step"))
   assert (out / "learning_curve.png").stat().st_size > 1000
   assert any((out / "tb").iterdir())
 
@@ -101,6 +105,9 @@ def test_eval_runs_the_checkpoint_in_one_batch(run):
   state = jax.jit(env.reset)(jax.random.PRNGKey(0))   # the trained policy acts on the obs dict
   action = policy(jax.tree.map(lambda a: a[None], state.obs), jax.random.PRNGKey(1))
   assert action.shape == (1, 12) and np.all(np.abs(np.asarray(action)) <= 1.0)
+  import eval as eval_cli
+  with pytest.raises(ValueError, match="holds a target policy for terrain 'jump', not a walk policy"):
+    eval_cli.main(["walk", "--checkpoint", str(out / "latest")])
 
 
 def test_missing_corrupt_and_mismatched_checkpoints_are_named(run, tmp_path):
@@ -146,6 +153,8 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["train.py", "walk", "--config", "no/such.json"], "config file not found: no/such.json"),
+    (["train.py", "target", "--terrain", "gaps"], "no target policy for terrain 'gaps'"),
+    (["train.py", "target"], "target needs --terrain"),
     (["eval.py", "walk", "--checkpoint", "no/such/dir"], "no checkpoint at no/such/dir"),
     (["-m", "mjx_setup.export", "--checkpoint", "no/such/dir", "--out", "/tmp/x"],
      "no checkpoint at no/such/dir"),

@@ -3,7 +3,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from brax.envs.base import State
 
 from mjx_setup import actuation
 from mjx_setup import assist
@@ -93,39 +92,6 @@ def test_assist_forces_pull_toward_the_reference():
   assert f[0] == pytest.approx(params.speed_kp * 0.8)          # push forward when standing still
   assert f[2] == pytest.approx(params.height_kp * 0.1)         # lift when 0.1 m low
   np.testing.assert_allclose(f[3:6], 0.0, atol=1e-6)           # level and not turning: no torque
-
-
-class _Outcomes:
-  """A stand-in env whose episodes end as scripted: (done, success) per step."""
-
-  def __init__(self, script, level):
-    self.script = iter(script)
-    self.unwrapped = self
-    self.config = type("C", (), {"assist": assist.default_params()})()
-    self.config.assist.level = level
-
-  def reset(self, rng):
-    return State(pipeline_state=None, obs=jnp.zeros(1), reward=jnp.zeros(()), done=jnp.zeros(()),
-                 metrics={"success": jnp.zeros(())}, info={})
-
-  def step(self, state, action):
-    done, success = next(self.script)
-    return state.replace(done=jnp.asarray(float(done)), metrics={"success": jnp.asarray(float(success))})
-
-
-def test_assist_level_falls_after_success_and_rises_after_failure():
-  p = assist.default_params()
-  env = assist.AssistWrapper(_Outcomes([(0, 0), (1, 1), (1, 1), (1, 0), (0, 0)], level=0.5))
-  state = env.reset(jax.random.PRNGKey(0))
-  levels = []
-  for _ in range(5):
-    state = env.step(state, None)
-    levels.append(float(state.info["assist"]))
-  expected = [0.5, 0.5 - p.success_step, 0.5 - 2 * p.success_step,
-              0.5 - 2 * p.success_step + p.failure_step, 0.5 - 2 * p.success_step + p.failure_step]
-  np.testing.assert_allclose(levels, expected, atol=1e-6)
-  floor = assist.AssistWrapper(_Outcomes([(1, 1)], level=0.01))
-  assert float(floor.step(floor.reset(jax.random.PRNGKey(0)), None).info["assist"]) == 0.0
 
 
 OBS_SIZE = {"state": (robot_state.STATE_SIZE,), "pixels/depth": (48, 48, 1)}

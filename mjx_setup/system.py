@@ -1,0 +1,118 @@
+"""The switching system: walk policy, setup policy and target policy on one terrain, per env.
+
+`env_config` builds the system's env: the walk policy's env on the target's terrain at full
+difficulty, from the paper's start distribution (0-2.2 m before the artifact), success = reaching
+the goal past it; the expert motion under the PD residual is the walk gait while the default or
+setup policy acts and the target's motion (its own clock, restarted at the switch) while the target
+acts. `rollout` runs N episodes in one jitted batch, every step choosing each env's role with the
+controller (controller.py: oracle -> setup, tau_phi -> target, tau_theta -> default) and its
+action by masked selection over the stacked frozen policies.
+
+"No Setup Policy" (the paper's baseline) is the same system whose setup slot holds the target
+policy with an always-switch output: at detection it hands straight to the target.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import numpy as np
+
+from mjx_setup import controller
+from mjx_setup import curriculum as curriculum_lib
+from mjx_setup import env as env_lib
+from mjx_setup import evaluate
+from mjx_setup import networks
+from mjx_setup import terrain as terrain_lib
+from mjx_setup import training
+
+ALWAYS_SWITCH_LOGIT = 20.0
+
+
+def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.ConfigDict
+               ) -> ml_collections.ConfigDict:
+  """The system env config from the walk and target run configs (see the module docstring)."""
+  if walk_cfg.env.actuation.to_dict() != target_cfg.env.actuation.to_dict():
+    raise ValueError(f"the walk and target policies act differently ({walk_cfg.env.actuation} vs "
+                     f"{target_cfg.env.actuation}); a switching system needs one action space")
+  cfg = walk_cfg.env.copy_and_resolve_references()
+  cfg.terrain = target_cfg.env.terrain
+  cfg.difficulty = 1.0
+  cfg.start_x = terrain_lib.START_X_RANGE
+  cfg.success = "goal"
+  cfg.assist.level = 0.0
+  cfg.curriculum = curriculum_lib.default_params()
+  cfg.target_reference = target_cfg.env.reference.copy_and_resolve_references()
+  cfg.target_reward = target_cfg.env.reward.copy_and_resolve_references()   # metrics["target_reward"]
+  return cfg
+
+
+class Setup(NamedTuple):
+  """What a system rollout needs: the stacked policies, their network apply and action head."""
+  policies: controller.Policies
+  apply_fn: object
+  action_mode: object   # raw distribution params -> deterministic action (Brax's tanh-normal mode)
+
+
+def load(walk_checkpoint, target_checkpoint):
+  """(Setup, system env) of "No Setup Policy" from the walk and target policies' checkpoints."""
+  (walk_norm, walk_pi, _), walk_cfg, _ = training.load_params(walk_checkpoint)
+  (target_norm, target_pi, _), target_cfg, _ = training.load_params(target_checkpoint)
+  for name, cfg in (("walk", walk_cfg), ("target", target_cfg)):
+    if cfg.get("kind", "walk") != name:
+      raise ValueError(f"{walk_checkpoint if name == 'walk' else target_checkpoint} holds a "
+                       f"{cfg.get('kind', 'walk')} policy, not a {name} policy")
+  setup = (target_norm, controller.with_switch_output(target_pi, ALWAYS_SWITCH_LOGIT))
+  policies = controller.stack((walk_norm, controller.with_switch_output(walk_pi)), setup,
+                              (target_norm, controller.with_switch_output(target_pi)))
+  p = walk_cfg.ppo
+  env = env_lib.BipedEnv(env_config(walk_cfg, target_cfg))
+  nets = networks.make_ppo_networks(
+      env.observation_size, env.action_size, training._normalizer(walk_cfg),
+      policy_hidden_layer_sizes=tuple(p.policy_hidden), value_hidden_layer_sizes=tuple(p.value_hidden),
+      depth_pool=int(p.depth_pool), depth_features=int(p.depth_features), switch_output=True)
+  return Setup(policies, nets.policy_network.apply, nets.parametric_action_distribution.mode), env
+
+
+def initial_info(episodes: int) -> dict:
+  """The per-env bookkeeping `act` keeps in state.info: role, first switch x, back to walk."""
+  return {"role": jnp.full((episodes,), controller.DEFAULT, jnp.int32),
+          "switch_x": jnp.full((episodes,), jnp.inf), "returned": jnp.zeros((episodes,), bool)}
+
+
+def act(env: env_lib.BipedEnv, setup: Setup):
+  """`act(state, key) -> (action, state)` for evaluate.run: the controller's step for a batch."""
+  oracle = jax.vmap(env.oracle)
+  tau_theta = jax.vmap(env.tau_theta)
+
+  def step(state, key):
+    del key   # deterministic policies
+    sim = state.pipeline_state
+    outputs = controller.role_outputs(setup.apply_fn, setup.policies, state.obs)   # (3, B, n + 1)
+    old = state.info["role"]
+    role = controller.step_roles(old, oracle(sim).detected, tau_theta(sim),
+                                 outputs[controller.SETUP, :, -1])
+    # A policy that takes over starts its own expert motion from its beginning.
+    sim = sim.replace(phase=jnp.where(role != old, 0.0, sim.phase))
+    x = sim.data.qpos[:, 0]
+    first_target = (role == controller.TARGET) & (state.info["switch_x"] == jnp.inf)
+    info = {**state.info, "role": role,
+            "switch_x": jnp.where(first_target, x, state.info["switch_x"]),
+            "returned": state.info["returned"] | ((old == controller.TARGET)
+                                                  & (role == controller.DEFAULT))}
+    action = setup.action_mode(controller.select(outputs, role)[:, :-1])
+    return action, state.replace(pipeline_state=sim, info=info)
+  return step
+
+
+def rollout(env: env_lib.BipedEnv, setup: Setup, key, episodes: int, horizon: int):
+  """(Episodes, per-env dict): episodes through the switching system; the dict says where each
+  switched to the target (base x minus the artifact's start; nan if never) and whether tau_theta
+  handed back to the walk policy."""
+  result, final = evaluate.run(env, act(env, setup), key, episodes, horizon, initial_info(episodes))
+  starts = jax.jit(jax.vmap(env.reset))(evaluate.start_keys(key, episodes))
+  artifact = np.asarray(starts.pipeline_state.terrain.artifact_start[:, 0])
+  switch = np.where(np.isfinite(final["switch_x"]), final["switch_x"] - artifact, np.nan)
+  return result, {"switch_x": switch, "returned": final["returned"]}

@@ -1,0 +1,90 @@
+"""The switching system in one jitted batch: roles follow the oracle, tau_phi and tau_theta; "No Setup
+Policy" hands to the target at detection; a policy that takes over starts its expert motion anew."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brax.training.acme import running_statistics
+
+from mjx_setup import controller
+from mjx_setup import env as env_lib
+from mjx_setup import networks
+from mjx_setup import oracle
+from mjx_setup import reference
+from mjx_setup import system
+from mjx_setup import training
+
+
+@pytest.fixture(scope="module")
+def no_setup_system():
+  cfg = system.env_config(training.run_config("walk"), training.run_config("target", "jump"))
+  cfg.depth = "off"
+  env = env_lib.BipedEnv(cfg)
+  nets = networks.make_ppo_networks(env.observation_size, env.action_size,
+                                    running_statistics.normalize, policy_hidden_layer_sizes=(16,),
+                                    switch_output=True)
+  plain = networks.make_ppo_networks(env.observation_size, env.action_size,
+                                     running_statistics.normalize, policy_hidden_layer_sizes=(16,))
+  normalizer = running_statistics.init_state(
+      {"state": jax.ShapeDtypeStruct(env.observation_size["state"], jnp.float32)})
+  walk, target = (plain.policy_network.init(jax.random.PRNGKey(i)) for i in (0, 1))
+  policies = controller.stack(
+      (normalizer, controller.with_switch_output(walk)),
+      (normalizer, controller.with_switch_output(target, system.ALWAYS_SWITCH_LOGIT)),
+      (normalizer, controller.with_switch_output(target)))
+  setup = system.Setup(policies, nets.policy_network.apply, nets.parametric_action_distribution.mode)
+  result, info = system.rollout(env, setup, jax.random.PRNGKey(0), episodes=8, horizon=30)
+  starts = jax.jit(jax.vmap(env.reset))(system.evaluate.start_keys(jax.random.PRNGKey(0), 8))
+  return env, result, info, starts, setup
+
+
+def test_system_env_is_the_walk_env_on_the_target_terrain():
+  cfg = system.env_config(training.run_config("walk"), training.run_config("target", "jump"))
+  assert cfg.terrain == "jump" and cfg.success == "goal" and cfg.start_x == (0.0, 2.2)
+  assert cfg.reference.motion == "walk" and cfg.target_reference.motion == "jump"
+  torque = training.run_config("target", "jump")
+  torque.env.actuation.mode = "torque"
+  with pytest.raises(ValueError, match="one action space"):
+    system.env_config(training.run_config("walk"), torque)
+
+
+def test_no_setup_hands_to_the_target_exactly_at_detection(no_setup_system):
+  env, result, info, starts, _ = no_setup_system
+  sim = starts.pipeline_state
+  before = np.asarray(sim.terrain.artifact_start[:, 0] - sim.data.qpos[:, 0])   # start distance
+  near = before <= oracle.DETECTION_DISTANCE
+  assert near.any() and (~near).any()          # both kinds of start among the 8
+  # Detected at the start: the setup slot (always switch) hands over on the first step, there.
+  np.testing.assert_allclose(info["switch_x"][near], -before[near], atol=1e-5)
+  # Otherwise only once within the detection distance (or never, if it fell before).
+  far = info["switch_x"][~near]
+  assert np.all(np.isnan(far) | (far >= -oracle.DETECTION_DISTANCE - 1e-5))
+  assert result.steps.max() <= 30
+
+
+def test_the_acting_role_picks_the_expert_motion(no_setup_system):
+  env = no_setup_system[0]
+  phase = jnp.asarray(0.3)
+  walk_joints = env._expert(phase, controller.DEFAULT)[0]
+  jump_joints = env._expert(phase, controller.TARGET)[0]
+  setup_joints = env._expert(phase, controller.SETUP)[0]
+  np.testing.assert_allclose(np.asarray(walk_joints),
+                             np.asarray(reference.joint_targets(phase, env.config.reference)))
+  np.testing.assert_allclose(np.asarray(setup_joints), np.asarray(walk_joints))
+  from mjx_setup import jump_reference
+  np.testing.assert_allclose(np.asarray(jump_joints),
+                             np.asarray(jump_reference.joint_targets(phase, env.config.target_reference)))
+
+
+def test_td_errors_score_the_masked_steps_of_each_episode(no_setup_system):
+  from mjx_setup import value_check
+  env, result, _, _, setup = no_setup_system
+  everything = lambda s: jnp.ones(s.done.shape, bool)
+  # With V = 0 the TD error is the reward: one per step each episode ran, at the reward's scale.
+  td = value_check.td_errors(env, system.act(env, setup), lambda obs: jnp.zeros(obs["state"].shape[0]),
+                             lambda s: s.metrics["target_reward"], everything, 0.99,
+                             jax.random.PRNGKey(0), 8, 30, system.initial_info(8))
+  assert td.size == result.steps.sum()
+  assert np.all(np.isfinite(td)) and np.abs(td).max() < 5.0   # per-step jump reward scale
+  np.testing.assert_allclose(value_check.awtv_weight(jnp.array([0.0, 1.0, 3.0])),
+                             [1.0, 0.85, 0.0], atol=1e-6)
