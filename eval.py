@@ -39,7 +39,8 @@ def parse_args(argv=None):
   p.add_argument("--gif", type=pathlib.Path, default=None,
                  help="also write an animated GIF of the first episode here (needs OpenGL: OSMesa/EGL)")
   p.add_argument("--record", action="store_true",
-                 help="also store the results in the checkpoint's manifest.json (key 'evaluation')")
+                 help="also store the results in the checkpoint's manifest.json (key 'evaluation', "
+                      "or 'evaluation_stochastic' with --stochastic)")
   p.add_argument("--walk-checkpoint", type=pathlib.Path, default=None,
                  help="target: also evaluate No Setup Policy (walk policy, then this target policy)")
   p.add_argument("--value-check", action="store_true",
@@ -98,8 +99,9 @@ def main(argv=None):
       result["value_check"] = value_check.check(args.walk_checkpoint, checkpoint,
                                                 jax.random.PRNGKey(args.seed + 1), args.episodes)
       print(f"value check: {result['value_check']}")
-  cli.report(f"{args.kind} on {cfg.env.terrain}", result, checkpoint, "evaluation",
-             args.record, args.json)
+  result.update(actions="sampled" if args.stochastic else "mean")
+  cli.report(f"{args.kind} on {cfg.env.terrain} ({result['actions']} actions)", result, checkpoint,
+             "evaluation_stochastic" if args.stochastic else "evaluation", args.record, args.json)
   return 0
 
 

@@ -20,7 +20,7 @@ both 0 when absent (an unwrapped or evaluation env); the terrain difficulty is p
 
 An episode succeeds (`config.success`) by reaching the goal ("goal": the walk policy and the whole
 switching system), or, for a target policy, by tau_theta: the artifact traversed and both feet on
-the ground, held for `settle_steps` control steps without falling ("tau_theta").
+the ground, held for `settle_steps` control steps in all without falling ("tau_theta").
 
 Depth refresh under vmap: a per-env `lax.cond` becomes a select that renders every step. `wrap`
 (the `wrap_env_fn` for `brax...ppo.train`) therefore renders once per batch, on a clock shared by all
@@ -75,7 +75,7 @@ def default_config() -> ml_collections.ConfigDict:
       actuation=actuation_lib.default_params(),    # action -> torques: "torque" or "pd_residual"
       curriculum=curriculum_lib.default_params(),  # per-env difficulty and pushes (stages 1 and 3)
       success="goal",            # "goal" (reach terrain.goal_x) or "tau_theta" (a target policy)
-      settle_steps=30,           # "tau_theta" success: control steps it must hold (0.5 s at 60 Hz)
+      settle_steps=30,           # "tau_theta" success: control steps it must hold in all (0.5 s)
   ))
 
 
@@ -88,7 +88,7 @@ class SimState:
   start_x: jax.Array        # ()
   physics_steps: jax.Array  # () int, since the episode started
   phase: jax.Array          # () expert-motion phase in [0, 1] (reference.py)
-  settled: jax.Array        # () int, consecutive control steps tau_theta has held
+  settled: jax.Array        # () int, control steps tau_theta has held this episode
 
 
 def _check_config(config):
@@ -231,7 +231,9 @@ class BipedEnv(Env):
     vec = self._robot_state(new, sim.contacts)
     fell = self.fell(vec)
     tau_theta = self.tau_theta(new) & ~fell
-    new = new.replace(settled=jnp.where(tau_theta, sim.settled + 1, 0))
+    # Counted, not required in a row: a sole sphere's contact flickers on landing (and under PPO's
+    # exploration noise), which would reset a run of consecutive steps over and over.
+    new = new.replace(settled=sim.settled + tau_theta.astype(jnp.int32))
     x, prev_x = data.qpos[0], sim.data.qpos[0]
     if self._success == "goal":
       success = (x >= sim.terrain.goal_x) & ~fell

@@ -77,14 +77,21 @@ def walk_params() -> ml_collections.ConfigDict:
   ))
 
 
-def walk(inputs: RewardInputs, params) -> Tuple[jax.Array, Dict[str, jax.Array]]:
-  """The walk policy's reward: expert-motion tracking + progress + posture - effort (issue 3)."""
+def _motion_measures(inputs: RewardInputs):
+  """(progress speed, v_x, v_y, squared joint error from the expert, pitch^2 + roll^2)."""
   s = robot_state.SLICES
   state = inputs.state
   progress_speed = (inputs.base_x - inputs.prev_base_x) / inputs.dt
   vx, vy = state[s["lin_vel"]][0], state[s["lin_vel"]][1]
   pose_error = jnp.sum(jnp.square(state[s["joint_pos"]] - inputs.ref_joints))
   tilt = jnp.square(state[s["pitch"]]) + jnp.square(state[s["roll"]])
+  return progress_speed, vx, vy, pose_error, tilt
+
+
+def walk(inputs: RewardInputs, params) -> Tuple[jax.Array, Dict[str, jax.Array]]:
+  """The walk policy's reward: expert-motion tracking + progress + posture - effort (issue 3)."""
+  progress_speed, vx, vy, pose_error, tilt = _motion_measures(inputs)
+  s, state = robot_state.SLICES, inputs.state
   terms = dict(
       pose=params.pose * jnp.exp(-params.pose_scale * pose_error),
       forward=params.forward * jnp.minimum(progress_speed / params.speed, 1.0),
@@ -125,12 +132,7 @@ def jump(inputs: RewardInputs, params) -> Tuple[jax.Array, Dict[str, jax.Array]]
 
   Kept as a named reward so the setup-policy rewards can evaluate the target's reward on any state.
   """
-  s = robot_state.SLICES
-  state = inputs.state
-  progress_speed = (inputs.base_x - inputs.prev_base_x) / inputs.dt
-  vx, vy = state[s["lin_vel"]][0], state[s["lin_vel"]][1]
-  pose_error = jnp.sum(jnp.square(state[s["joint_pos"]] - inputs.ref_joints))
-  tilt = jnp.square(state[s["pitch"]]) + jnp.square(state[s["roll"]])
+  progress_speed, vx, vy, pose_error, tilt = _motion_measures(inputs)
   terms = dict(
       pose=params.pose * jnp.exp(-params.pose_scale * pose_error),
       base_height=params.base_height * jnp.exp(

@@ -94,8 +94,10 @@ def act(env: env_lib.BipedEnv, setup: Setup):
     old = state.info["role"]
     role = controller.step_roles(old, oracle(sim).detected, tau_theta(sim),
                                  outputs[controller.SETUP, :, -1])
-    # A policy that takes over starts its own expert motion from its beginning.
-    sim = sim.replace(phase=jnp.where(role != old, 0.0, sim.phase))
+    # Walk and setup share the gait (its clock runs on); a switch to or from the target starts the
+    # new motion from its beginning.
+    motion_changed = (role == controller.TARGET) != (old == controller.TARGET)
+    sim = sim.replace(phase=jnp.where(motion_changed, 0.0, sim.phase))
     x = sim.data.qpos[:, 0]
     first_target = (role == controller.TARGET) & (state.info["switch_x"] == jnp.inf)
     info = {**state.info, "role": role,

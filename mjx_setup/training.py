@@ -29,6 +29,7 @@ from mjx_setup import networks
 from mjx_setup import rewards as rewards_lib
 
 LATEST = "latest"
+BEST = "best"   # the params of the best evaluation so far (eval/episode_success), same format
 
 
 def ppo_config() -> ml_collections.ConfigDict:
@@ -360,7 +361,7 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
     raise ValueError(f"{latest} already has {start_step} >= num_timesteps={cfg.ppo.num_timesteps} steps")
   out.mkdir(parents=True, exist_ok=True)
   if not resume:   # logs of a run stopped before its first checkpoint
-    for stale in (EVAL_CSV, TRAINING_CSV, "tb"):
+    for stale in (EVAL_CSV, TRAINING_CSV, "tb", BEST):
       path = out / stale
       if path.is_dir():
         shutil.rmtree(path)
@@ -373,19 +374,26 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
 
   logger = RunLogger(out, start_step + planned_steps(remaining, cfg.ppo), start_step, show_bar=progress)
   t0 = time.time()
-  last = dict(save=time.time(), step=0, metrics={}, training_metrics={},
-              time_to_criterion=(manifest.get("time_to_criterion") if resume else None))
+  best = out / BEST
+  last = dict(save=time.time(), step=0, metrics={}, metrics_step=None, training_metrics={}, params=None,
+              time_to_criterion=(manifest.get("time_to_criterion") if resume else None),
+              best=(checkpoints.read_manifest(best)["metrics"].get("eval/episode_success", -1.0)
+                    if resume and best.exists() else -1.0))
 
-  def save(params):
-    checkpoints.save(latest, params, dict(
+  def save(params, where=latest):
+    checkpoints.save(where, params, dict(
         config=cfg.to_dict(), seed=int(cfg.ppo.seed), env_steps=start_step + last["step"],
         wall_clock_s=round(start_wall + time.time() - t0, 1), metrics=last["metrics"],
+        # Brax hands params out before it evaluates them: `latest`'s metrics are usually the eval
+        # before its env_steps (this says which); `best`'s are its own.
+        metrics_env_steps=last["metrics_step"],
         training_metrics=last["training_metrics"], time_to_criterion=last["time_to_criterion"],
         git_revision=checkpoints.git_revision()))
-    last["save"] = time.time()
+    if where == latest:
+      last["save"] = time.time()
 
   def policy_params_fn(step, make_policy, params):
-    last["step"] = int(step)
+    last["step"], last["params"] = int(step), params   # Brax evaluates these params next
     if time.time() - last["save"] >= 60.0 * cfg.checkpoint_minutes:
       save(params)
 
@@ -393,11 +401,16 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
     scalars = {k: float(v) for k, v in metrics.items() if jax.numpy.ndim(v) == 0}
     is_eval = any(k.startswith("eval/") for k in scalars)
     last["metrics" if is_eval else "training_metrics"] = scalars
+    if is_eval:
+      last["metrics_step"] = start_step + int(step)
     wall = start_wall + time.time() - t0
     if (is_eval and last["time_to_criterion"] is None
         and scalars.get("eval/episode_success", 0.0) >= cfg.success_criterion):
       last["time_to_criterion"] = dict(env_steps=start_step + int(step), wall_clock_s=round(wall, 1),
                                        eval_success=scalars["eval/episode_success"])
+    if is_eval and last["params"] is not None and scalars.get("eval/episode_success", 0.0) > last["best"]:
+      last["best"] = scalars["eval/episode_success"]
+      save(last["params"], best)
     logger.log(start_step + int(step), metrics, wall)
 
   # A resumed run draws new PRNG streams (seed + steps done), not a replay of the first ones.

@@ -60,6 +60,9 @@ def test_run_writes_logs_curve_and_checkpoint(run):
   assert any(float(r["episode/difficulty_per_step"]) <= 0.2 + 1e-6 for r in training_rows
              if r.get("episode/difficulty_per_step"))
   assert (out / "learning_curve.png").stat().st_size > 1000
+  best = checkpoints.read_manifest(out / training.BEST)   # the evaluated params, not the step-0 ones
+  assert best["env_steps"] == best["metrics_env_steps"] == 320
+  assert "eval/episode_success" in best["metrics"]
   assert any((out / "tb").iterdir())
 
 
