@@ -375,6 +375,7 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
   logger = RunLogger(out, start_step + planned_steps(remaining, cfg.ppo), start_step, show_bar=progress)
   t0 = time.time()
   best = out / BEST
+  revision = checkpoints.git_revision()   # the code this process runs (read once: commits may follow)
   last = dict(save=time.time(), step=0, metrics={}, metrics_step=None, training_metrics={}, params=None,
               time_to_criterion=(manifest.get("time_to_criterion") if resume else None),
               best=(checkpoints.read_manifest(best)["metrics"].get("eval/episode_success", -1.0)
@@ -388,7 +389,7 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
         # before its env_steps (this says which); `best`'s are its own.
         metrics_env_steps=last["metrics_step"],
         training_metrics=last["training_metrics"], time_to_criterion=last["time_to_criterion"],
-        git_revision=checkpoints.git_revision()))
+        git_revision=revision))
     if where == latest:
       last["save"] = time.time()
 
