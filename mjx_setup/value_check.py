@@ -70,14 +70,14 @@ def summary(td: np.ndarray) -> dict:
 def check(walk_checkpoint, target_checkpoint, key, episodes: int = 100) -> dict:
   """{"target": summary, "walk_near": summary, "gamma": g}: see the module docstring."""
   (t_norm, t_policy, t_value), t_cfg, _ = training.load_params(target_checkpoint)
+  target_env = env_lib.BipedEnv(training.eval_env_config(t_cfg.env))
   nets = training.network_factory(t_cfg.ppo)(
-      env_lib.BipedEnv(t_cfg.env).observation_size, 12,
+      target_env.observation_size, target_env.action_size,
       preprocess_observations_fn=training._normalizer(t_cfg))
   value_fn = lambda obs: nets.value_network.apply(t_norm, t_value, obs)
   gamma = float(t_cfg.ppo.discounting)
   mode = nets.parametric_action_distribution.mode
 
-  target_env = env_lib.BipedEnv(training.eval_env_config(t_cfg.env))
   target_act = lambda state, k: (mode(nets.policy_network.apply(t_norm, t_policy, state.obs)), state)
   own = td_errors(target_env, target_act, value_fn, lambda s: s.reward,
                   lambda s: jnp.ones(s.done.shape, bool), gamma, key, episodes,
