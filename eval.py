@@ -62,6 +62,10 @@ def main(argv=None):
 
   if args.kind == "target" and args.terrain is None:
     raise ValueError("target needs --terrain (one of: jump)")
+  if args.value_check and args.walk_checkpoint is None:
+    raise ValueError("--value-check needs --walk-checkpoint (the walk policy's states)")
+  if args.kind == "walk" and args.walk_checkpoint is not None:
+    raise ValueError("--walk-checkpoint goes with target (the No Setup Policy row), not walk")
   checkpoint = args.checkpoint or pathlib.Path("runs") / (
       "walk" if args.kind == "walk" else f"target_{args.terrain}") / "latest"
   policy, cfg, manifest = training.load_policy(checkpoint, deterministic=not args.stochastic)
@@ -81,8 +85,6 @@ def main(argv=None):
                 terrain=cfg.env.terrain, seed=args.seed, horizon=horizon)
   if args.kind == "walk":
     result.update(reference_speed=round(reference.speed(cfg.env.reference), 3))
-  if args.value_check and args.walk_checkpoint is None:
-    raise ValueError("--value-check needs --walk-checkpoint (the walk policy's states)")
   if args.kind == "target" and args.walk_checkpoint is not None:
     from mjx_setup import system, value_check
     setup, system_env = system.load(args.walk_checkpoint, checkpoint)

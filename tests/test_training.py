@@ -158,6 +158,7 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
     (["train.py", "walk", "--config", "no/such.json"], "config file not found: no/such.json"),
     (["train.py", "target", "--terrain", "gaps"], "no target policy for terrain 'gaps'"),
     (["train.py", "target"], "target needs --terrain"),
+    (["eval.py", "target", "--terrain", "jump", "--value-check"], "--value-check needs --walk-checkpoint"),
     (["eval.py", "walk", "--checkpoint", "no/such/dir"], "no checkpoint at no/such/dir"),
     (["-m", "mjx_setup.export", "--checkpoint", "no/such/dir", "--out", "/tmp/x"],
      "no checkpoint at no/such/dir"),
