@@ -90,11 +90,7 @@ def main(argv=None):
     setup, system_env = system.load(args.walk_checkpoint, checkpoint)
     no_setup, switches = system.rollout(system_env, setup, jax.random.PRNGKey(args.seed),
                                         args.episodes, int(args.horizon or 1200))
-    result["no_setup"] = {**no_setup.summary(),
-                          "switched": round(100.0 * float(np.isfinite(switches["switch_x"]).mean()), 1),
-                          "mean_switch_x": round(float(np.nanmean(switches["switch_x"])), 3)
-                          if np.isfinite(switches["switch_x"]).any() else None,
-                          "returned_to_walk": round(100.0 * float(switches["returned"].mean()), 1)}
+    result["no_setup"] = system.switch_summary(no_setup, switches)
     print(f"no setup policy on {cfg.env.terrain}: Success {result['no_setup']['success']:.1f}%  "
           f"Distance {result['no_setup']['distance']:.1f}%  (paper: 1.5% / 51.3%)")
     if args.value_check:

@@ -119,7 +119,7 @@ class GuidedCurriculumWrapper(Wrapper):
     state = self.env.step(state, action)
     c, info = self._params, state.info
     done = state.done > 0
-    success = state.metrics["success"] > 0
+    success = state.pipeline_state.succeeded   # at any step of the episode that ended
     difficulty, assist, push = next_levels(info["difficulty"], info["assist"], info["push_level"],
                                            done, success, c, self._assist)
     keys = jax.vmap(lambda k: jax.random.split(k, 4))(info["curriculum_rng"])

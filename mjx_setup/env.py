@@ -20,7 +20,8 @@ both 0 when absent (an unwrapped or evaluation env); the terrain difficulty is p
 
 An episode succeeds (`config.success`) by reaching the goal ("goal": the walk policy and the whole
 switching system), or, for a target policy, by tau_theta: the artifact traversed and both feet on
-the ground, held for `settle_steps` control steps in all without falling ("tau_theta").
+the ground, held for `settle_steps` control steps in all without falling ("tau_theta"). Success
+ends an evaluation episode; a training episode goes on to its time limit (`end_on_success`).
 
 Depth refresh under vmap: a per-env `lax.cond` becomes a select that renders every step. `wrap`
 (the `wrap_env_fn` for `brax...ppo.train`) therefore renders once per batch, on a clock shared by all
@@ -76,6 +77,7 @@ def default_config() -> ml_collections.ConfigDict:
       curriculum=curriculum_lib.default_params(),  # per-env difficulty and pushes (stages 1 and 3)
       success="goal",            # "goal" (reach terrain.goal_x) or "tau_theta" (a target policy)
       settle_steps=30,           # "tau_theta" success: control steps it must hold in all (0.5 s)
+      end_on_success=True,       # success ends the episode (evaluation); training runs set False
   ))
 
 
@@ -89,6 +91,7 @@ class SimState:
   physics_steps: jax.Array  # () int, since the episode started
   phase: jax.Array          # () expert-motion phase in [0, 1] (reference.py)
   settled: jax.Array        # () int, control steps tau_theta has held this episode
+  succeeded: jax.Array      # () bool, the episode has succeeded (it may go on: end_on_success)
 
 
 def _check_config(config):
@@ -182,7 +185,8 @@ class BipedEnv(Env):
     contacts = self._contacts(data)
     sim = SimState(data=data, terrain=terrain, contacts=contacts,
                    swing=jnp.array([1.0, 0.0]), start_x=x, physics_steps=jnp.zeros((), jnp.int32),
-                   phase=jnp.zeros(()), settled=jnp.zeros((), jnp.int32))
+                   phase=jnp.zeros(()), settled=jnp.zeros((), jnp.int32),
+                   succeeded=jnp.zeros((), bool))
     vec = self._robot_state(sim, contacts)
     obs = {"state": vec, "pixels/depth": self._depth_or_blank(sim)}
     _, terms = self._reward(sim, vec, vec, jnp.zeros(self.action_size), x, jnp.array(False),
@@ -236,9 +240,11 @@ class BipedEnv(Env):
     new = new.replace(settled=sim.settled + tau_theta.astype(jnp.int32))
     x, prev_x = data.qpos[0], sim.data.qpos[0]
     if self._success == "goal":
-      success = (x >= sim.terrain.goal_x) & ~fell
+      reached = (x >= sim.terrain.goal_x) & ~fell
     else:
-      success = new.settled >= self.config.settle_steps
+      reached = new.settled >= self.config.settle_steps
+    success = reached & ~sim.succeeded     # the step it first succeeds (a metric summed per episode)
+    new = new.replace(succeeded=sim.succeeded | reached)
     reward, terms = self._reward(new, vec, state.obs["state"], ctrl, prev_x, fell, tau_theta, role)
     depth = state.obs["pixels/depth"]
     if self.config.depth == "inline":
@@ -255,7 +261,10 @@ class BipedEnv(Env):
     if self._target_motion is not None:
       metrics["target_reward"] = self._target_reward(new, vec, state.obs["state"], ctrl, prev_x,
                                                      fell, tau_theta, role)
-    done = (fell | success).astype(jnp.float32)
+    # Training does not end an episode at success: with positive rewards per step, an episode that
+    # ends there earns less than one that dawdles (the walk slowed down, the jump avoided settling).
+    end = reached if self.config.get("end_on_success", True) else jnp.zeros((), bool)
+    done = (fell | end).astype(jnp.float32)
     return state.replace(pipeline_state=new, obs=obs, reward=reward, done=done, metrics=metrics)
 
   # -- pieces ----------------------------------------------------------------------------------
@@ -312,13 +321,18 @@ class BipedEnv(Env):
     feet_x = sim.data.geom_xpos[jnp.asarray(self.idx.contact_geoms), 0]
     return oracle_lib.traversed(sim.terrain, feet_x) & robot_state.both_feet_down(sim.contacts)
 
-  def _reward(self, sim: SimState, vec, prev_vec, action, prev_x, fell, tau_theta,
-              role=controller_lib.DEFAULT):
-    ref_joints, ref_height, ref_speed, _ = self._expert(sim.phase, role)
-    inputs = rewards_lib.RewardInputs(
+  def _reward_inputs(self, sim: SimState, vec, prev_vec, action, prev_x, fell, tau_theta,
+                     ref_joints, ref_height, ref_speed) -> rewards_lib.RewardInputs:
+    return rewards_lib.RewardInputs(
         state=vec, prev_state=prev_vec, action=action, base_x=sim.data.qpos[0], prev_base_x=prev_x,
         dt=self.dt, fell=fell, ref_joints=ref_joints, base_z=sim.data.qpos[2],
         ref_height=ref_height, ref_speed=ref_speed, tau_theta=tau_theta)
+
+  def _reward(self, sim: SimState, vec, prev_vec, action, prev_x, fell, tau_theta,
+              role=controller_lib.DEFAULT):
+    ref_joints, ref_height, ref_speed, _ = self._expert(sim.phase, role)
+    inputs = self._reward_inputs(sim, vec, prev_vec, action, prev_x, fell, tau_theta,
+                                 ref_joints, ref_height, ref_speed)
     return self._reward_fn(inputs, self.config.reward.params)
 
   def _target_reward(self, sim: SimState, vec, prev_vec, action, prev_x, fell, tau_theta, role):
@@ -327,10 +341,8 @@ class BipedEnv(Env):
     tref = self.config.target_reference
     phase = jnp.where(role == controller_lib.TARGET, sim.phase, 0.0)
     height, speed = self._target_motion.base_targets(phase, tref)
-    inputs = rewards_lib.RewardInputs(
-        state=vec, prev_state=prev_vec, action=action, base_x=sim.data.qpos[0], prev_base_x=prev_x,
-        dt=self.dt, fell=fell, ref_joints=self._target_motion.joint_targets(phase, tref),
-        base_z=sim.data.qpos[2], ref_height=height, ref_speed=speed, tau_theta=tau_theta)
+    inputs = self._reward_inputs(sim, vec, prev_vec, action, prev_x, fell, tau_theta,
+                                 self._target_motion.joint_targets(phase, tref), height, speed)
     return self._target_reward_fn(inputs, self.config.target_reward.params)[0]
 
   def render_depth(self, sim: SimState) -> jax.Array:

@@ -52,13 +52,21 @@ def run(env: env_lib.BipedEnv, act: Callable, key: jax.Array, episodes: int, hor
   """`rollout` for an actor that sees the whole batched state: `act(state, key) -> (action, state)`
   may also update the state (system.py keeps each env's policy role in `state.info`). `info` is
   added to the reset state's info; returns the episodes and the final info (of each env's end)."""
+  return make_run(env, lambda _, state, k: act(state, k), episodes, horizon, info)(None, key)
+
+
+def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
+             info: Optional[dict] = None) -> Callable:
+  """`run` compiled once for any params: returns `run_with(params, key) -> (Episodes, final info)`
+  for an actor `act(params, state, key) -> (action, state)` (a training loop evaluates new params
+  without recompiling)."""
   if episodes < 1 or horizon < 1:
     raise ValueError(f"need episodes >= 1 and horizon >= 1, got {episodes}, {horizon}")
   wrapped = env_lib.BatchedDepthWrapper(env_lib.brax_training.VmapWrapper(env)) \
       if env.config.depth == "external" else env_lib.brax_training.VmapWrapper(env)
 
   @jax.jit
-  def go(key):
+  def go(params, key):
     k_act = jax.random.split(key)[1]
     state = wrapped.reset(start_keys(key, episodes))
     state.info.update(info or {})
@@ -68,7 +76,7 @@ def run(env: env_lib.BipedEnv, act: Callable, key: jax.Array, episodes: int, hor
 
     def body(carry, k):
       state, alive, steps, x_max = carry
-      action, state = act(state, k)
+      action, state = act(params, state, k)
       nxt = wrapped.step(state, action)
       # Frozen envs keep their last state (so metrics stay those of the ending step).
       nxt = jax.tree.map(lambda a, b: jnp.where(alive.reshape((-1,) + (1,) * (a.ndim - 1)), a, b),
@@ -80,7 +88,7 @@ def run(env: env_lib.BipedEnv, act: Callable, key: jax.Array, episodes: int, hor
 
     init = (state, jnp.ones(episodes, bool), jnp.zeros(episodes, jnp.int32), start_x)
     (state, alive, steps, x_max), qpos0 = jax.lax.scan(body, init, jax.random.split(k_act, horizon))
-    success = state.metrics["success"] > 0
+    success = state.pipeline_state.succeeded
     fell = state.metrics["fell"] > 0
     distance = jnp.clip((x_max - start_x) / (goal_x - start_x), 0.0, 1.0)
     x_end = state.pipeline_state.data.qpos[:, 0]
@@ -88,7 +96,9 @@ def run(env: env_lib.BipedEnv, act: Callable, key: jax.Array, episodes: int, hor
     return (success, distance, fell, steps, speed, qpos0, state.pipeline_state.terrain.heights[0]), \
         {k: state.info[k] for k in (info or {})}
 
-  episodes_out, final_info = go(key)
-  out = [np.asarray(a) for a in episodes_out]
-  out[5] = out[5][:max(int(out[3][0]), 1)]   # episode 0 until its end
-  return Episodes(*out), {k: np.asarray(v) for k, v in final_info.items()}
+  def run_with(params, key):
+    episodes_out, final_info = go(params, key)
+    out = [np.asarray(a) for a in episodes_out]
+    out[5] = out[5][:max(int(out[3][0]), 1)]   # episode 0 until its end
+    return Episodes(*out), {k: np.asarray(v) for k, v in final_info.items()}
+  return run_with

@@ -42,6 +42,7 @@ def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.C
   cfg.difficulty = 1.0
   cfg.start_x = terrain_lib.START_X_RANGE
   cfg.success = "goal"
+  cfg.end_on_success = True
   cfg.assist.level = 0.0
   cfg.curriculum = curriculum_lib.default_params()
   cfg.target_reference = target_cfg.env.reference.copy_and_resolve_references()
@@ -79,42 +80,81 @@ def load(walk_checkpoint, target_checkpoint):
 def initial_info(episodes: int) -> dict:
   """The per-env bookkeeping `act` keeps in state.info: role, first switch x, back to walk."""
   return {"role": jnp.full((episodes,), controller.DEFAULT, jnp.int32),
-          "switch_x": jnp.full((episodes,), jnp.inf), "returned": jnp.zeros((episodes,), bool)}
+          "switch_x": jnp.full((episodes,), jnp.inf, jnp.float32), "returned": jnp.zeros((episodes,), bool)}
 
 
-def act(env: env_lib.BipedEnv, setup: Setup):
-  """`act(state, key) -> (action, state)` for evaluate.run: the controller's step for a batch."""
+def switch_roles(env: env_lib.BipedEnv):
+  """`switch(state, switch_logit) -> state`: the controller's role step for a batch (oracle ->
+  setup, `switch_logit` > 0 -> target, tau_theta -> default) and its bookkeeping in state.info.
+
+  Walk and setup share the gait (its clock runs on); a switch to or from the target starts the new
+  motion from its beginning. Training passes the setup policy's sampled switch decision as
+  `switch_logit` (+-1), evaluation its logit."""
   oracle = jax.vmap(env.oracle)
   tau_theta = jax.vmap(env.tau_theta)
 
-  def step(state, key):
-    del key   # deterministic policies
+  def switch(state, switch_logit):
     sim = state.pipeline_state
-    outputs = controller.role_outputs(setup.apply_fn, setup.policies, state.obs)   # (3, B, n + 1)
     old = state.info["role"]
-    role = controller.step_roles(old, oracle(sim).detected, tau_theta(sim),
-                                 outputs[controller.SETUP, :, -1])
-    # Walk and setup share the gait (its clock runs on); a switch to or from the target starts the
-    # new motion from its beginning.
+    role = controller.step_roles(old, oracle(sim).detected, tau_theta(sim), switch_logit)
     motion_changed = (role == controller.TARGET) != (old == controller.TARGET)
     sim = sim.replace(phase=jnp.where(motion_changed, 0.0, sim.phase))
-    x = sim.data.qpos[:, 0]
     first_target = (role == controller.TARGET) & (state.info["switch_x"] == jnp.inf)
     info = {**state.info, "role": role,
-            "switch_x": jnp.where(first_target, x, state.info["switch_x"]),
+            "switch_x": jnp.where(first_target, sim.data.qpos[:, 0], state.info["switch_x"]),
             "returned": state.info["returned"] | ((old == controller.TARGET)
                                                   & (role == controller.DEFAULT))}
-    action = setup.action_mode(controller.select(outputs, role)[:, :-1])
-    return action, state.replace(pipeline_state=sim, info=info)
+    return state.replace(pipeline_state=sim, info=info)
+  return switch
+
+
+def policy_act(env: env_lib.BipedEnv, apply_fn, action_mode):
+  """`act(policies, state, key) -> (action, state)` for evaluate.make_run: every role's network on
+  the batch, the controller's role step on the setup policy's switch logit, and each env's
+  deterministic action by masked selection (the policies are an argument: one compile serves any
+  params)."""
+  switch = switch_roles(env)
+
+  def step(policies, state, key):
+    del key   # deterministic policies
+    outputs = controller.role_outputs(apply_fn, policies, state.obs)   # (3, B, n + 1)
+    state = switch(state, outputs[controller.SETUP, :, -1])
+    return action_mode(controller.select(outputs, state.info["role"])[:, :-1]), state
   return step
 
 
+def act(env: env_lib.BipedEnv, setup: Setup):
+  """`act(state, key) -> (action, state)` for evaluate.run: `policy_act` on the setup's policies."""
+  step = policy_act(env, setup.apply_fn, setup.action_mode)
+  return lambda state, key: step(setup.policies, state, key)
+
+
+def make_rollout(env: env_lib.BipedEnv, apply_fn, action_mode, episodes: int, horizon: int):
+  """`rollout(policies, key) -> (Episodes, per-env dict)`, compiled once for any policies: episodes
+  through the switching system; the dict says where each switched to the target (base x minus the
+  artifact's start; nan if never) and whether tau_theta handed back to the walk policy."""
+  run = evaluate.make_run(env, policy_act(env, apply_fn, action_mode), episodes, horizon,
+                          initial_info(episodes))
+  reset = jax.jit(jax.vmap(env.reset))
+
+  def rollout_with(policies, key):
+    result, final = run(policies, key)
+    artifact = np.asarray(reset(evaluate.start_keys(key, episodes)).pipeline_state.terrain
+                          .artifact_start[:, 0])
+    switch = np.where(np.isfinite(final["switch_x"]), final["switch_x"] - artifact, np.nan)
+    return result, {"switch_x": switch, "returned": final["returned"]}
+  return rollout_with
+
+
 def rollout(env: env_lib.BipedEnv, setup: Setup, key, episodes: int, horizon: int):
-  """(Episodes, per-env dict): episodes through the switching system; the dict says where each
-  switched to the target (base x minus the artifact's start; nan if never) and whether tau_theta
-  handed back to the walk policy."""
-  result, final = evaluate.run(env, act(env, setup), key, episodes, horizon, initial_info(episodes))
-  starts = jax.jit(jax.vmap(env.reset))(evaluate.start_keys(key, episodes))
-  artifact = np.asarray(starts.pipeline_state.terrain.artifact_start[:, 0])
-  switch = np.where(np.isfinite(final["switch_x"]), final["switch_x"] - artifact, np.nan)
-  return result, {"switch_x": switch, "returned": final["returned"]}
+  """`make_rollout` run once on the setup's policies."""
+  return make_rollout(env, setup.apply_fn, setup.action_mode, episodes, horizon)(setup.policies, key)
+
+
+def switch_summary(result: evaluate.Episodes, switches: dict) -> dict:
+  """A system rollout's summary with how often and where (m before the artifact) it switched, and
+  how often the target handed back to walk."""
+  switched = np.isfinite(switches["switch_x"])
+  return {**result.summary(), "switched": round(100.0 * float(switched.mean()), 1),
+          "mean_switch_x": round(float(np.nanmean(switches["switch_x"])), 3) if switched.any() else None,
+          "returned_to_walk": round(100.0 * float(switches["returned"].mean()), 1)}

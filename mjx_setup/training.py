@@ -75,6 +75,7 @@ def run_config(kind: str = "walk", terrain: Optional[str] = None) -> ml_collecti
     raise ValueError(f"the walk policy trains on flat ground, not terrain {terrain!r}")
   env = env_lib.default_config()
   env.depth = "external"
+  env.end_on_success = False   # an episode's end at success would cut its return (env.py)
   ppo_cfg = ppo_config()
   if kind == "target":
     # The jump target policy (issue 4): from a standing start 0.5-0.7 m before the block, follow the
@@ -139,15 +140,25 @@ def network_factory(cfg: ml_collections.ConfigDict):
 
 def eval_env_config(env_cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
   """The env a policy is judged on: the training env at its difficulty without the curriculum
-  (no assistance, no pushes)."""
+  (no assistance, no pushes), success ending the episode."""
   cfg = env_cfg.copy_and_resolve_references()
   cfg.assist.level = 0.0
+  cfg.end_on_success = True
   if "curriculum" in cfg:
     cfg.curriculum = curriculum_lib.default_params()
   return cfg
 
 
 EVAL_CSV, TRAINING_CSV = "metrics.csv", "training.csv"
+# Progress-bar fields (name, logged key, format) of eval and training rows, where a run logs them.
+BAR_EVAL = (("eval_reward", "eval/episode_reward", "{:.1f}"),
+            ("eval_success", "eval/episode_success", "{:.2f}"))
+BAR_TRAINING = (("steps_per_s", "episode/sps", "{:,.0f}"),
+                ("reward", "episode/sum_reward", "{:.1f}"),
+                ("reward", "episode/setup_reward", "{:.3f}"),
+                ("success", "episode/success", "{:.2f}"),
+                ("assist", "episode/assist_per_step", "{:.2f}"),
+                ("difficulty", "episode/difficulty_per_step", "{:.2f}"))
 
 
 class RunLogger:
@@ -176,13 +187,8 @@ class RunLogger:
     for k, v in row.items():
       if k != "step":
         self.writer.add_scalar(k, v, step)
-    if is_eval:
-      self.postfix.update(eval_reward=f"{row.get('eval/episode_reward', math.nan):.1f}",
-                          eval_success=f"{row.get('eval/episode_success', math.nan):.2f}")
-    else:
-      self.postfix.update(steps_per_s=f"{row.get('episode/sps', math.nan):,.0f}",
-                          assist=f"{row.get('episode/assist_per_step', math.nan):.2f}",
-                          difficulty=f"{row.get('episode/difficulty_per_step', math.nan):.2f}")
+    shown = (BAR_EVAL if is_eval else BAR_TRAINING)
+    self.postfix.update({name: fmt.format(row[key]) for name, key, fmt in shown if key in row})
     self.bar.update(step - self.bar.n)
     self.bar.set_postfix(self.postfix)
 
@@ -233,7 +239,10 @@ CURVES = ((EVAL_CSV, "eval/episode_reward", "eval reward (unassisted)"),
           (EVAL_CSV, "eval/episode_success", "eval success (unassisted)"),
           (EVAL_CSV, "eval/avg_episode_length", "eval episode length (unassisted, steps)"),
           (EVAL_CSV, "eval/episode_progress", "eval distance walked (unassisted, m)"),
-          (TRAINING_CSV, "episode/success", "training success (assisted)"),
+          (EVAL_CSV, "eval/switched", "eval: switched to the target (share)"),
+          (TRAINING_CSV, "episode/success", "training success (assisted; setup: sampled)"),
+          (TRAINING_CSV, "episode/setup_reward", "setup reward per setup step"),
+          (TRAINING_CSV, "episode/switch_distance", "switch distance before the artifact (m)"),
           (TRAINING_CSV, "episode/assist_per_step", "assistance level"),
           (TRAINING_CSV, "episode/difficulty_per_step", "curriculum: terrain difficulty"),
           (TRAINING_CSV, "episode/push_per_step", "curriculum: push level"))

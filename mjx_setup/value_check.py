@@ -20,16 +20,9 @@ import numpy as np
 from mjx_setup import controller
 from mjx_setup import env as env_lib
 from mjx_setup import evaluate
+from mjx_setup import setup_rewards
 from mjx_setup import system
 from mjx_setup import training
-
-AWTV_ALPHA = 0.15
-
-
-def awtv_weight(td_error):
-  """1 - min(alpha * A_hat^2, 1): the AWTV reward's weight on beta * V(s_t)."""
-  return 1.0 - jnp.minimum(AWTV_ALPHA * jnp.square(td_error), 1.0)
-
 
 def td_errors(env, act, value_fn, reward_fn, mask_fn, gamma: float, key, episodes: int,
               horizon: int, info=None) -> np.ndarray:
@@ -63,7 +56,7 @@ def td_errors(env, act, value_fn, reward_fn, mask_fn, gamma: float, key, episode
 
 def summary(td: np.ndarray) -> dict:
   return {"steps": int(td.size), "mean_abs_td": round(float(np.abs(td).mean()), 4) if td.size else None,
-          "mean_awtv_weight": round(float(np.asarray(awtv_weight(jnp.asarray(td))).mean()), 4)
+          "mean_awtv_weight": round(float(np.asarray(setup_rewards.awtv_weight(jnp.asarray(td))).mean()), 4)
           if td.size else None}
 
 

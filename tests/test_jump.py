@@ -154,14 +154,17 @@ def test_assisted_expert_jump_clears_the_full_block_and_the_curriculum_raises_it
     def body(carry, _):
       s, ended = carry
       s = env.step(s, jnp.zeros((2, 12)))
-      first = s.done > 0
-      return (s, ended | first), (jnp.where(ended, 0.0, s.metrics["success"] * first),
-                                  jnp.where(ended, 0.0, s.metrics["fell"]))
-    (s, _), (success, fell) = jax.lax.scan(body, (state, jnp.zeros(2, bool)), None, length=150)
-    return s, success.max(0), fell.max(0)
+      return (s, ended | (s.done > 0)), (jnp.where(ended, 0.0, s.metrics["success"]),
+                                         jnp.where(ended, 0.0, s.metrics["fell"]),
+                                         jnp.where(ended, 0.0, s.done))
+    (s, _), (success, fell, done) = jax.lax.scan(body, (state, jnp.zeros(2, bool)), None, length=150)
+    return s, success, fell.max(0), done
 
-  state, success, fell = run(state)
-  assert np.all(np.asarray(success) == 1.0) and not np.any(np.asarray(fell))
+  state, success, fell, done = run(state)
+  success, done = np.asarray(success), np.asarray(done)
+  # Success once per episode; the training episode goes on to its time limit (end_on_success).
+  assert np.all(success.sum(0) == 1.0) and not np.any(np.asarray(fell))
+  assert np.all(done[:-1] == 0.0) and np.all(done[-1] == 1.0)
   np.testing.assert_allclose(np.asarray(state.info["difficulty"]), 1.0, atol=1e-6)
   restored = state.info["first_pipeline_state"].terrain
   np.testing.assert_allclose(np.asarray(restored.heights.max(axis=(1, 2))), 0.5, atol=1e-6)

@@ -86,5 +86,6 @@ def test_td_errors_score_the_masked_steps_of_each_episode(no_setup_system):
                              jax.random.PRNGKey(0), 8, 30, system.initial_info(8))
   assert td.size == result.steps.sum()
   assert np.all(np.isfinite(td)) and np.abs(td).max() < 5.0   # per-step jump reward scale
-  np.testing.assert_allclose(value_check.awtv_weight(jnp.array([0.0, 1.0, 3.0])),
+  from mjx_setup import setup_rewards
+  np.testing.assert_allclose(setup_rewards.awtv_weight(jnp.array([0.0, 1.0, 3.0])),
                              [1.0, 0.85, 0.0], atol=1e-6)
