@@ -3,6 +3,7 @@
   python eval.py walk --checkpoint runs/walk/latest --episodes 100 --json
   python eval.py target --terrain jump --checkpoint runs/target_jump/latest --json \
       --walk-checkpoint assets/walk_in_progress/latest --value-check
+  python eval.py single --terrain jump --checkpoint runs/setup_jump/latest --json
 
 walk: the walk policy alone on flat ground; Success % = walked to the goal (10 m) without falling.
 target: a target policy alone from its own start distribution in front of the full artifact;
@@ -12,8 +13,13 @@ With --walk-checkpoint, target also runs the paper's "No Setup Policy" row: from
 distribution the walk policy acts until the oracle detects the artifact, then the target policy
 (back to walk at tau_theta); Success % = reached the goal past the artifact. --value-check measures
 the target value function's TD error on its own states and on the walk policy's near the artifact.
+single: the paper's single-terrain table, "No Setup Policy" and "Setup Policy" (the setup
+checkpoint, between the walk and target policies its run used, or --walk-checkpoint and
+--target-checkpoint), on the same starts from the paper's start distribution, one jitted batch each;
+each run records whether and where it switched. Writes single_<terrain>.md/.json/.png to --out.
 With --json the last stdout line is {"success": %, "distance": %, ...} (target: with "no_setup"
-{"success": %, "distance": %} and "value_check" when asked).
+{"success": %, "distance": %} and "value_check" when asked; single: {"setup": {...}, "no_setup":
+{...}}).
 """
 from __future__ import annotations
 
@@ -24,12 +30,13 @@ import sys
 
 def parse_args(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("kind", choices=("walk", "target"),
-                 help="walk: the default policy alone on flat ground; target: a target policy alone")
-  p.add_argument("--terrain", default=None, help="target: its terrain (jump)")
+  p.add_argument("kind", choices=("walk", "target", "single"),
+                 help="walk: the default policy alone on flat ground; target: a target policy alone; "
+                      "single: the switching system with and without the setup policy")
+  p.add_argument("--terrain", default=None, help="target, single: the terrain (jump)")
   p.add_argument("--checkpoint", type=pathlib.Path, default=None,
                  help="checkpoint directory (with manifest.json and params/); default "
-                      "runs/walk/latest or runs/target_<terrain>/latest")
+                      "runs/walk/latest, runs/target_<terrain>/latest or runs/setup_<terrain>/latest")
   p.add_argument("--episodes", type=int, default=100, help="episodes, all run in one batch")
   p.add_argument("--horizon", type=int, default=None,
                  help="policy steps per episode (default: the run's episode_length; 1200 for "
@@ -42,7 +49,15 @@ def parse_args(argv=None):
                  help="also store the results in the checkpoint's manifest.json (key 'evaluation', "
                       "or 'evaluation_stochastic' with --stochastic)")
   p.add_argument("--walk-checkpoint", type=pathlib.Path, default=None,
-                 help="target: also evaluate No Setup Policy (walk policy, then this target policy)")
+                 help="target: also evaluate No Setup Policy (walk policy, then this target policy); "
+                      "single: the walk policy (default: the setup run's)")
+  p.add_argument("--target-checkpoint", type=pathlib.Path, default=None,
+                 help="single: the target policy (default: the setup run's)")
+  p.add_argument("--sampled-roles", default="",
+                 help="single: comma-separated roles that sample their actions instead of taking "
+                      "the mean (walk, setup, target; a sampled setup policy samples its switch too)")
+  p.add_argument("--out", type=pathlib.Path, default=None,
+                 help="single: directory for the results table (default: the checkpoint's run directory)")
   p.add_argument("--value-check", action="store_true",
                  help="target (with --walk-checkpoint): TD error of the target's value function on "
                       "its own states and on the walk policy's near the artifact")
@@ -60,8 +75,12 @@ def main(argv=None):
   from mjx_setup import env as env_lib
   from mjx_setup import cli, evaluate, reference, training
 
-  if args.kind == "target" and args.terrain is None:
-    raise ValueError("target needs --terrain (one of: jump)")
+  if args.kind in ("target", "single") and args.terrain is None:
+    raise ValueError(f"{args.kind} needs --terrain (one of: jump)")
+  if args.kind == "single":
+    return single(args)
+  if args.target_checkpoint is not None or args.out is not None or args.sampled_roles:
+    raise ValueError("--target-checkpoint, --sampled-roles and --out go with single")
   if args.value_check and args.walk_checkpoint is None:
     raise ValueError("--value-check needs --walk-checkpoint (the walk policy's states)")
   if args.kind == "walk" and args.walk_checkpoint is not None:
@@ -100,6 +119,56 @@ def main(argv=None):
   result.update(actions="sampled" if args.stochastic else "mean")
   cli.report(f"{args.kind} on {cfg.env.terrain} ({result['actions']} actions)", result, checkpoint,
              "evaluation_stochastic" if args.stochastic else "evaluation", args.record, args.json)
+  return 0
+
+
+def single(args):
+  """eval.py single: No Setup Policy and Setup Policy on the same starts (see the docstring)."""
+  import jax
+  import numpy as np
+  from mjx_setup import checkpoints, controller, results, setup_ppo, system
+  if args.stochastic or args.value_check:
+    raise ValueError("--stochastic and --value-check do not apply to single")
+  checkpoint = args.checkpoint or pathlib.Path("runs") / f"setup_{args.terrain}" / "latest"
+  manifest = checkpoints.read_manifest(checkpoint)
+  cfg = manifest.get("config", {})
+  if cfg.get("kind") != "setup" or cfg.get("terrain") != args.terrain:
+    raise ValueError(f"{checkpoint} holds a {cfg.get('kind', 'walk')} policy for "
+                     f"{cfg.get('terrain')!r}, not a setup policy for {args.terrain!r}")
+  walk = args.walk_checkpoint or pathlib.Path(cfg["walk_checkpoint"])
+  target = args.target_checkpoint or pathlib.Path(cfg["target_checkpoint"])
+  key, horizon = jax.random.PRNGKey(args.seed), int(args.horizon or 1200)
+  sampled = system.role_indices([r for r in args.sampled_roles.split(",") if r])
+  rows, episodes, runs = {}, {}, {}
+  for row, (setup, env) in (("no_setup", system.load(walk, target)),
+                            ("setup", setup_ppo.load(walk, target, checkpoint))):
+    setup = setup._replace(sampled=sampled)
+    episodes[row], switches = system.rollout(env, setup, key, args.episodes, horizon)
+    rows[row] = system.switch_summary(episodes[row], switches)
+    # Per run: success, distance, where it switched (x from the artifact's start, m; None: never).
+    runs[row] = [dict(success=bool(s), distance=round(float(d), 4),
+                      switch_x=None if np.isnan(x) else round(float(x), 3), returned=bool(r))
+                 for s, d, x, r in zip(episodes[row].success, episodes[row].distance,
+                                       switches["switch_x"], switches["returned"])]
+    print(f"{results.ROW_NAMES[row]}: Success {rows[row]['success']:.1f}%  Distance "
+          f"{rows[row]['distance']:.1f}%  switched {rows[row]['switched']:.1f}%")
+  paths = results.write_single(args.out or checkpoint.resolve().parent, args.terrain, rows, runs)
+  print(paths["md"].read_text(), end="")
+  print(f"wrote {', '.join(str(p) for p in paths.values())}")
+  if args.gif:
+    from mjx_setup import render
+    frames = render.episode_gif(env.grid, episodes["setup"].heights, episodes["setup"].trajectory,
+                                args.gif)
+    print(f"wrote {args.gif} ({frames} frames of the setup policy's episode 0)")
+  report = {**rows, "checkpoint": str(checkpoint), "walk_checkpoint": str(walk),
+            "target_checkpoint": str(target), "env_steps": manifest.get("env_steps"),
+            "terrain": args.terrain, "seed": args.seed, "horizon": horizon,
+            "sampled_roles": [controller.ROLES[r] for r in sampled]}
+  if args.record:
+    checkpoints.record(checkpoint, "evaluation_single", report)
+  if args.json:
+    import json
+    print(json.dumps(report))
   return 0
 
 

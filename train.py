@@ -4,10 +4,17 @@
   python train.py target --terrain jump         # jump target policy, guided curriculum
   python train.py walk --out runs/walk --resume # continue a stopped run from its last checkpoint
   python train.py walk --num-timesteps 2000000 --num-envs 128 --config my.json
+  python train.py setup --terrain jump          # setup policy (Algorithm 1), AWTV + extended reward
+  python train.py setup --terrain jump --reward target_value --no-extended-reward --out runs/ablation
 
-Writes to --out: config.json, metrics.csv, tb/ (TensorBoard), learning_curve.png and latest/
-(an orbax checkpoint of (normalizer, policy, value) with manifest.json: config, seed, env steps,
-wall-clock, metrics, git revision), refreshed every --checkpoint-minutes and at the end.
+walk and target train on Brax's ppo.train; setup on Brax's PPO pieces (networks, GAE, loss terms,
+gradient update) in mjx_setup/setup_ppo.py, through the switching controller, with the walk and
+target policies frozen (--walk-checkpoint, --target-checkpoint).
+
+Writes to --out: config.json, metrics.csv (evaluations), training.csv, tb/ (TensorBoard),
+learning_curve.png, latest/ (an orbax checkpoint of (normalizer, policy, value) with manifest.json:
+config, seed, env steps, wall-clock, metrics, git revision; refreshed every --checkpoint-minutes
+and at the end) and best/ (the params of the best evaluation).
 """
 from __future__ import annotations
 
@@ -18,13 +25,14 @@ import sys
 
 def parse_args(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("kind", choices=("walk", "target"),
+  p.add_argument("kind", choices=("walk", "target", "setup"),
                  help="which policy to train: walk = the default walking policy on flat ground; "
-                      "target = a terrain's target policy (needs --terrain)")
+                      "target = a terrain's target policy; setup = a terrain's setup policy "
+                      "between the walk and target policies (target and setup need --terrain)")
   p.add_argument("--terrain", default=None,
-                 help="target: the terrain whose target policy to train (jump)")
+                 help="target, setup: the terrain (jump)")
   p.add_argument("--out", type=pathlib.Path, default=None,
-                 help="run directory (default runs/walk, runs/target_<terrain>)")
+                 help="run directory (default runs/walk, runs/target_<terrain>, runs/setup_<terrain>)")
   p.add_argument("--resume", action="store_true",
                  help="continue the run in --out from its latest checkpoint (step count carried on)")
   p.add_argument("--config", default=None,
@@ -43,16 +51,74 @@ def parse_args(argv=None):
   p.add_argument("--reset-action-std", type=float, default=None,
                  help="with --resume: set the policy's exploration std (pre-tanh, every state) to "
                       "this value before continuing")
+  p.add_argument("--walk-checkpoint", default=None,
+                 help="setup: the frozen walk policy (default: the shipped one, see --print-config)")
+  p.add_argument("--target-checkpoint", default=None,
+                 help="setup: the frozen target policy (default: the shipped one for --terrain)")
+  p.add_argument("--reward", default=None,
+                 choices=("original", "constant", "target_torque", "target_value", "awtv"),
+                 help="setup: the setup policy's reward (default awtv, the paper's; the others are "
+                      "the paper's alternatives)")
+  p.add_argument("--no-init", action="store_true",
+                 help="setup: start from random params instead of the walk policy's (ablation)")
+  p.add_argument("--no-extended-reward", action="store_true",
+                 help="setup: do not add the reward after the switch to the switching step (ablation)")
   p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
   return p.parse_args(argv)
+
+
+def setup_config(args):
+  """The setup run's config from its defaults, --config and the flags."""
+  import math
+  from mjx_setup import setup_ppo, training
+  for flag in ("no_depth", "assist", "reset_action_std"):
+    if getattr(args, flag) not in (None, False):
+      raise ValueError(f"--{flag.replace('_', '-')} does not apply to setup (its env is the walk "
+                       "policy's, with no curriculum)")
+  cfg = setup_ppo.run_config(args.terrain)
+  if args.config:
+    training.merge_config(cfg, training.load_run_config_overrides(args.config))
+  for flag, key in (("num_timesteps", "num_timesteps"), ("num_envs", "num_envs"), ("seed", "seed")):
+    if getattr(args, flag) is not None:
+      cfg.ppo[key] = getattr(args, flag)
+  if args.num_evals is not None:
+    iterations = math.ceil(cfg.ppo.num_timesteps / setup_ppo.env_steps_per_iteration(cfg))
+    cfg.ppo.eval_every = max(1, math.ceil(iterations / max(args.num_evals, 1)))
+  if args.checkpoint_minutes is not None:
+    cfg.checkpoint_minutes = args.checkpoint_minutes
+  for flag in ("walk_checkpoint", "target_checkpoint"):
+    if getattr(args, flag) is not None:
+      cfg[flag] = getattr(args, flag)
+  if args.reward is not None:
+    cfg.reward.name = args.reward
+  if args.no_init:
+    cfg.init = "random"
+  if args.no_extended_reward:
+    cfg.reward.extended = False
+  setup_ppo.check_config(cfg)
+  return cfg
 
 
 def main(argv=None):
   args = parse_args(argv)
   from mjx_setup import training  # heavy imports after --help
 
-  if args.kind == "target" and args.terrain is None:
-    raise ValueError("target needs --terrain (one of: jump)")
+  if args.kind in ("target", "setup") and args.terrain is None:
+    raise ValueError(f"{args.kind} needs --terrain (one of: {', '.join(training.TARGET_TERRAINS)})")
+  if args.kind != "setup":
+    for flag in ("walk_checkpoint", "target_checkpoint", "reward", "no_init", "no_extended_reward"):
+      if getattr(args, flag) not in (None, False):
+        raise ValueError(f"--{flag.replace('_', '-')} applies to setup only")
+  if args.kind == "setup":
+    from mjx_setup import setup_ppo
+    cfg = setup_config(args)
+    if args.print_config:
+      print(cfg.to_json(indent=2))
+      return 0
+    out = args.out or pathlib.Path("runs") / f"setup_{args.terrain}"
+    _, metrics = setup_ppo.train(cfg, out, resume=args.resume)
+    print(json.dumps({"out": str(out), **metrics}))
+    return 0
   cfg = training.load_run_config(args.config, args.kind, args.terrain)
   for flag, key in (("num_timesteps", "num_timesteps"), ("num_envs", "num_envs"),
                     ("num_evals", "num_evals"), ("seed", "seed")):

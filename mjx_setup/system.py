@@ -54,7 +54,20 @@ class Setup(NamedTuple):
   """What a system rollout needs: the stacked policies, their network apply and action head."""
   policies: controller.Policies
   apply_fn: object
-  action_mode: object   # raw distribution params -> deterministic action (Brax's tanh-normal mode)
+  distribution: object      # Brax's tanh-normal over the raw outputs (mode, sample)
+  sampled: tuple = ()       # roles (controller.DEFAULT, ...) that sample instead of the mean
+
+
+def role_indices(names) -> tuple:
+  """Role indices of role names ("default"/"walk", "setup", "target"), checked."""
+  aliases = {"walk": "default"}
+  out = []
+  for name in names:
+    name = aliases.get(name, name)
+    if name not in controller.ROLES:
+      raise ValueError(f"unknown role {name!r}; expected some of {controller.ROLES} (or 'walk')")
+    out.append(controller.ROLES.index(name))
+  return tuple(out)
 
 
 def load(walk_checkpoint, target_checkpoint):
@@ -74,7 +87,7 @@ def load(walk_checkpoint, target_checkpoint):
       env.observation_size, env.action_size, training._normalizer(walk_cfg),
       policy_hidden_layer_sizes=tuple(p.policy_hidden), value_hidden_layer_sizes=tuple(p.value_hidden),
       depth_pool=int(p.depth_pool), depth_features=int(p.depth_features), switch_output=True)
-  return Setup(policies, nets.policy_network.apply, nets.parametric_action_distribution.mode), env
+  return Setup(policies, nets.policy_network.apply, nets.parametric_action_distribution), env
 
 
 def initial_info(episodes: int) -> dict:
@@ -108,32 +121,43 @@ def switch_roles(env: env_lib.BipedEnv):
   return switch
 
 
-def policy_act(env: env_lib.BipedEnv, apply_fn, action_mode):
+def policy_act(env: env_lib.BipedEnv, apply_fn, distribution, sampled: tuple = ()):
   """`act(policies, state, key) -> (action, state)` for evaluate.make_run: every role's network on
-  the batch, the controller's role step on the setup policy's switch logit, and each env's
-  deterministic action by masked selection (the policies are an argument: one compile serves any
-  params)."""
+  the batch, the controller's role step on the setup policy's switch logit, and each env's action
+  by masked selection (the policies are an argument: one compile serves any params). Actions are
+  the mean, except for the `sampled` roles (a sampled setup policy also samples its switch bit)."""
   switch = switch_roles(env)
+  sampled = tuple(sampled)
 
   def step(policies, state, key):
-    del key   # deterministic policies
+    k_action, k_switch = jax.random.split(key)
     outputs = controller.role_outputs(apply_fn, policies, state.obs)   # (3, B, n + 1)
-    state = switch(state, outputs[controller.SETUP, :, -1])
-    return action_mode(controller.select(outputs, state.info["role"])[:, :-1]), state
+    logit = outputs[controller.SETUP, :, -1]
+    if controller.SETUP in sampled:
+      logit = jnp.where(jax.random.bernoulli(k_switch, jax.nn.sigmoid(logit)), 1.0, -1.0)
+    state = switch(state, logit)
+    role = state.info["role"]
+    chosen = controller.select(outputs, role)[:, :-1]
+    action = distribution.mode(chosen)
+    if sampled:
+      action = jnp.where(jnp.isin(role, jnp.asarray(sampled))[:, None],
+                         distribution.sample(chosen, k_action), action)
+    return action, state
   return step
 
 
 def act(env: env_lib.BipedEnv, setup: Setup):
   """`act(state, key) -> (action, state)` for evaluate.run: `policy_act` on the setup's policies."""
-  step = policy_act(env, setup.apply_fn, setup.action_mode)
+  step = policy_act(env, setup.apply_fn, setup.distribution, setup.sampled)
   return lambda state, key: step(setup.policies, state, key)
 
 
-def make_rollout(env: env_lib.BipedEnv, apply_fn, action_mode, episodes: int, horizon: int):
+def make_rollout(env: env_lib.BipedEnv, apply_fn, distribution, episodes: int, horizon: int,
+                 sampled: tuple = ()):
   """`rollout(policies, key) -> (Episodes, per-env dict)`, compiled once for any policies: episodes
   through the switching system; the dict says where each switched to the target (base x minus the
   artifact's start; nan if never) and whether tau_theta handed back to the walk policy."""
-  run = evaluate.make_run(env, policy_act(env, apply_fn, action_mode), episodes, horizon,
+  run = evaluate.make_run(env, policy_act(env, apply_fn, distribution, sampled), episodes, horizon,
                           initial_info(episodes))
   reset = jax.jit(jax.vmap(env.reset))
 
@@ -148,7 +172,8 @@ def make_rollout(env: env_lib.BipedEnv, apply_fn, action_mode, episodes: int, ho
 
 def rollout(env: env_lib.BipedEnv, setup: Setup, key, episodes: int, horizon: int):
   """`make_rollout` run once on the setup's policies."""
-  return make_rollout(env, setup.apply_fn, setup.action_mode, episodes, horizon)(setup.policies, key)
+  return make_rollout(env, setup.apply_fn, setup.distribution, episodes, horizon,
+                      setup.sampled)(setup.policies, key)
 
 
 def switch_summary(result: evaluate.Episodes, switches: dict) -> dict:

@@ -307,10 +307,19 @@ def ppo_kwargs(cfg: ml_collections.ConfigDict) -> dict:
 
 
 def initial_params(cfg: ml_collections.ConfigDict, env=None):
-  """Untrained (normalizer, policy, value) of the configured network: Brax with 0 steps."""
+  """Untrained (normalizer, policy, value) of the configured network, built as Brax's ppo.train
+  builds them (running statistics of the non-pixel observations, the networks' init): the
+  structure, shapes and dtypes a checkpoint of this config must have."""
+  import jax.numpy as jnp
+  from brax.training.acme import running_statistics
   env = env or env_lib.BipedEnv(cfg.env)
-  _, params, _ = ppo.train(environment=env, num_timesteps=0, seed=int(cfg.ppo.seed), **ppo_kwargs(cfg))
-  return params
+  nets = network_factory(cfg.ppo)(env.observation_size, env.action_size,
+                                  preprocess_observations_fn=_normalizer(cfg))
+  k_policy, k_value = jax.random.split(jax.random.PRNGKey(int(cfg.ppo.seed)))
+  obs = {k: jax.ShapeDtypeStruct(tuple(v)[-1:], jnp.float32)
+         for k, v in env.observation_size.items() if not k.startswith("pixels/")}
+  return (running_statistics.init_state(obs), nets.policy_network.init(k_policy),
+          nets.value_network.init(k_value))
 
 
 def with_action_std(policy_params, std: float):
@@ -440,15 +449,19 @@ def load_run_config(path: Optional[str], kind: str, terrain: Optional[str] = Non
   like it)."""
   cfg = run_config(kind, terrain)
   if path:
-    file = pathlib.Path(path)
-    if not file.is_file():
-      raise FileNotFoundError(f"config file not found: {file}")
-    try:
-      overrides = json.loads(file.read_text())
-    except json.JSONDecodeError as e:
-      raise ValueError(f"config file {file} is not valid JSON: {e}") from e
-    merge_config(cfg, overrides)
+    merge_config(cfg, load_run_config_overrides(path))
   return cfg
+
+
+def load_run_config_overrides(path) -> dict:
+  """The overrides of a JSON config file (a clear error if it is missing or not JSON)."""
+  file = pathlib.Path(path)
+  if not file.is_file():
+    raise FileNotFoundError(f"config file not found: {file}")
+  try:
+    return json.loads(file.read_text())
+  except json.JSONDecodeError as e:
+    raise ValueError(f"config file {file} is not valid JSON: {e}") from e
 
 
 def merge_config(cfg: ml_collections.ConfigDict, overrides: dict, prefix: str = "") -> None:

@@ -32,7 +32,7 @@ def no_setup_system():
       (normalizer, controller.with_switch_output(walk)),
       (normalizer, controller.with_switch_output(target, system.ALWAYS_SWITCH_LOGIT)),
       (normalizer, controller.with_switch_output(target)))
-  setup = system.Setup(policies, nets.policy_network.apply, nets.parametric_action_distribution.mode)
+  setup = system.Setup(policies, nets.policy_network.apply, nets.parametric_action_distribution)
   result, info = system.rollout(env, setup, jax.random.PRNGKey(0), episodes=8, horizon=30)
   starts = jax.jit(jax.vmap(env.reset))(system.evaluate.start_keys(jax.random.PRNGKey(0), 8))
   return env, result, info, starts, setup

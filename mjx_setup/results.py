@@ -1,0 +1,60 @@
+"""Paper-style results tables: ours beside the paper's numbers, as Markdown, JSON and a bar plot."""
+from __future__ import annotations
+
+import json
+import pathlib
+
+# Tidd et al., "Learning Setup Policies", single jump terrain, 100 runs (Success %, Distance %).
+PAPER_SINGLE = {"jump": {"no_setup": (1.5, 51.3), "setup": (82.2, 96.1)}}
+ROW_NAMES = {"no_setup": "No Setup Policy", "setup": "Setup Policy"}
+
+
+def single_markdown(terrain: str, results: dict) -> str:
+  """A Markdown table of `results` ({row: summary with success, distance, switched,
+  mean_switch_x}) next to the paper's numbers."""
+  paper = PAPER_SINGLE.get(terrain, {})
+  lines = [f"| {terrain} ({next(iter(results.values()))['episodes']} runs) | Success % | Distance % "
+           "| paper Success % | paper Distance % | switched % | mean switch x from the block (m) |",
+           "|---|---|---|---|---|---|---|"]
+  for row, r in results.items():
+    ps, pd = paper.get(row, ("-", "-"))
+    switch = "-" if r.get("mean_switch_x") is None else f"{r['mean_switch_x']:.2f}"
+    lines.append(f"| {ROW_NAMES.get(row, row)} | {r['success']:.1f} | {r['distance']:.1f} | {ps} | {pd} "
+                 f"| {r.get('switched', '-')} | {switch} |")
+  return "\n".join(lines) + "\n"
+
+
+def single_plot(terrain: str, results: dict, png: pathlib.Path) -> None:
+  """Grouped bars: Success % and Distance % per row, ours and the paper's."""
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  paper = PAPER_SINGLE.get(terrain, {})
+  rows = list(results)
+  fig, axes = plt.subplots(1, 2, figsize=(8, 3.2), dpi=110)
+  for ax, (i, metric) in zip(axes, enumerate(("success", "distance"))):
+    x = range(len(rows))
+    ax.bar([k - 0.2 for k in x], [results[r][metric] for r in rows], 0.4, label="mjx_setup")
+    ax.bar([k + 0.2 for k in x], [paper.get(r, (float("nan"),) * 2)[i] for r in rows], 0.4,
+           label="paper")
+    ax.set_xticks(list(x), [ROW_NAMES.get(r, r) for r in rows])
+    ax.set_ylim(0, 100)
+    ax.set_title(f"{terrain}: {metric.capitalize()} %")
+    ax.grid(alpha=0.3, axis="y")
+  axes[0].legend()
+  fig.tight_layout()
+  fig.savefig(png)
+  plt.close(fig)
+
+
+def write_single(out_dir, terrain: str, results: dict, runs: dict = None) -> dict:
+  """Writes single_<terrain>.md, .json (with the per-run records `runs`, if given) and .png under
+  `out_dir`; returns their paths."""
+  out_dir = pathlib.Path(out_dir)
+  out_dir.mkdir(parents=True, exist_ok=True)
+  paths = {ext: out_dir / f"single_{terrain}.{ext}" for ext in ("md", "json", "png")}
+  paths["md"].write_text(single_markdown(terrain, results))
+  paths["json"].write_text(json.dumps({"terrain": terrain, "results": results,
+                                       "paper": PAPER_SINGLE.get(terrain), "runs": runs}, indent=2))
+  single_plot(terrain, results, paths["png"])
+  return paths

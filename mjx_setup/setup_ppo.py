@@ -1,0 +1,517 @@
+"""Setup-policy training (the paper's Algorithm 1) from Brax's PPO pieces, one iteration under jit.
+
+One iteration (`make_iteration`, PureJaxRL style):
+  1. N envs of the switching system (system.py) run `unroll_length` control steps. Every step each
+     role's network sees the batch (controller.role_outputs); the setup policy samples its torques
+     (Brax's tanh-Gaussian) and a switch bit b ~ Bernoulli(sigmoid(tau_phi)); the controller
+     (system.switch_roles, the function evaluation uses too) picks each env's acting role; the walk
+     and target policies act deterministically (frozen). Every step gets the setup reward
+     (setup_rewards.py) from the target's reward and value function.
+  2. The setup policy's transitions are the steps where it decided: it kept control (b = 0: its
+     torques acted; stored in place) or it switched (b = 1: the target's torques acted, so b alone
+     is its action). A switching transition is held back, carried across iterations, until its
+     extended reward is whole (the target's phase ended), then enters that iteration's batch as a
+     terminal one-step transition: the paper's "clear all but the last entry". Every other step is
+     masked out of the loss.
+  3. PPO update (`loss`): Brax's GAE over the in-place steps, where a step the setup policy did not
+     decide is a GAE cut (the step before a switch bootstraps on the setup value there); Brax's
+     clipped surrogate, value loss and entropy bonus, each a mean over the setup policy's
+     transitions only; Brax's gradient update with optax Adam. The setup policy's observation
+     normalizer (started from the walk policy's) is updated on the states where it decided.
+
+A training episode ends when the target's phase ends (tau_theta: the jump done, back to walk), at
+a fall or the goal, or after `episode_length` steps; the env then restarts from a start drawn
+this iteration from the paper's start distribution (walk acts until the oracle detects the block).
+"""
+from __future__ import annotations
+
+import functools
+import math
+import pathlib
+import shutil
+import time
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import optax
+from brax.training import gradients
+from brax.training.acme import running_statistics
+from brax.training.agents.ppo import losses as brax_losses
+
+from mjx_setup import checkpoints
+from mjx_setup import controller
+from mjx_setup import env as env_lib
+from mjx_setup import networks
+from mjx_setup import setup_rewards
+from mjx_setup import system
+from mjx_setup import training
+
+SHIPPED_WALK = "assets/walk_in_progress/latest"
+
+
+def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
+  """The setup policy's run config on `terrain` (paper defaults where the paper gives them)."""
+  if terrain not in training.TARGET_TERRAINS:
+    raise ValueError(f"no target policy for terrain {terrain!r}; target terrains: "
+                     f"{training.TARGET_TERRAINS}")
+  return ml_collections.ConfigDict(dict(
+      kind="setup", terrain=terrain,
+      walk_checkpoint=SHIPPED_WALK,
+      target_checkpoint=f"assets/target_{terrain}_in_progress/latest",
+      init="walk",                # "walk": the walk policy's params (paper); "random" (--no-init)
+      # Switch probability per step at initialisation (the switch logit's bias). The walk policy
+      # never switches (deterministic: logit < 0), but PPO must be able to try switching: at 1% a
+      # step it switches ~0.9 s into the 1.5 m detection zone on average.
+      init_switch_prob=0.01,
+      reward=setup_rewards.default_params(),
+      ppo=ml_collections.ConfigDict(dict(
+          num_timesteps=5_000_000,    # env steps (all roles)
+          num_envs=128,
+          unroll_length=40,
+          num_minibatches=4,
+          num_updates_per_batch=4,
+          learning_rate=1e-4,
+          entropy_cost=1e-3,
+          gae_lambda=0.95,            # Baselines default (gamma is the target's discount)
+          clipping_epsilon=0.2,
+          max_grad_norm=0.5,         # (the networks are the walk policy's: its checkpoint says)
+          episode_length=600,         # 10 s: walk up to 2.2 m, set up, jump, land
+          eval_every=50,              # iterations between deterministic system evaluations
+          num_eval_envs=64,
+          eval_horizon=1200,          # the system's goal is past the block: as eval.py
+          eval_sampled_roles=(),      # roles that sample in evaluations, e.g. ("walk", "setup")
+          seed=0,
+      )),
+      checkpoint_minutes=5.0,
+      success_criterion=0.822,       # the paper's Setup Policy success on the jump
+  ))
+
+
+def check_config(cfg) -> None:
+  setup_rewards.check(cfg.reward)
+  if cfg.init not in ("walk", "random"):
+    raise ValueError(f"init must be 'walk' or 'random', got {cfg.init!r}")
+  if not 0.0 < cfg.init_switch_prob < 1.0:
+    raise ValueError(f"init_switch_prob must be in (0, 1), got {cfg.init_switch_prob}")
+  p = cfg.ppo
+  system.role_indices(p.eval_sampled_roles)
+  if p.num_envs % p.num_minibatches:
+    raise ValueError(f"num_envs={p.num_envs} must be a multiple of num_minibatches={p.num_minibatches}")
+
+
+class Pending(NamedTuple):
+  """Per env: the setup policy's switching transition while its reward is still being extended."""
+  obs: Any              # the state where it switched
+  log_prob: jax.Array   # behaviour log-probability of switching there
+  reward: jax.Array     # its reward so far
+  waiting: jax.Array    # bool
+
+
+class Frozen(NamedTuple):
+  """The frozen parts: walk and target policies (switch column padded) and the target's value."""
+  walk: Any             # (normalizer, policy params)
+  target: Any           # (normalizer, policy params)
+  target_value: Any     # (normalizer, value params)
+
+
+class TrainState(NamedTuple):
+  normalizer: Any
+  params: brax_losses.PPONetworkParams
+  opt_state: Any
+  env_state: Any
+  pending: Pending
+  steps: jax.Array      # (N,) control steps into each env's episode
+
+
+class Batch(NamedTuple):
+  """An iteration's setup-policy data, env-major ([N, T, ...]) for Brax-style minibatches."""
+  obs: Any                 # in place: the state of every step
+  raw_action: jax.Array    # (N, T, 12) pre-tanh torques sampled there
+  log_prob: jax.Array      # behaviour log-probability of (b = 0, torques)
+  reward: jax.Array
+  termination: jax.Array   # fall or goal at this step
+  truncation: jax.Array    # GAE cut: not a setup step, or the time limit
+  mask: jax.Array          # a setup transition that kept control
+  last_obs: Any            # (N, ...) the state after the last step (GAE bootstrap)
+  switch_obs: Any          # held-back switching transitions completed at this step
+  switch_log_prob: jax.Array
+  switch_reward: jax.Array
+  switch_mask: jax.Array
+
+
+class Networks(NamedTuple):
+  setup: Any               # PPONetworks with the switch output (all stacked roles share it)
+  target_value_apply: Any  # the target's value network apply
+
+
+def switch_logit(prob: float) -> float:
+  return math.log(prob) - math.log1p(-prob)
+
+
+def _masked_mean(x, mask):
+  return jnp.sum(x * mask) / jnp.maximum(jnp.sum(mask), 1.0)
+
+
+def log_prob(dist, outputs, raw_action, switch):
+  """log pi(b, torques | s) of the setup policy: log P(b) plus, where it kept control (b = 0), the
+  tanh-Gaussian log-density of its torques (where it switched the target's torques acted)."""
+  logit = outputs[..., -1]
+  keep = jax.nn.log_sigmoid(-logit) + dist.log_prob(outputs[..., :-1], raw_action)
+  return jnp.where(switch > 0, jax.nn.log_sigmoid(logit), keep)
+
+
+def loss(params: brax_losses.PPONetworkParams, normalizer, batch: Batch, key, nets, cfg, gamma):
+  """Brax's PPO loss (compute_ppo_loss's terms) over the setup policy's transitions only."""
+  p = cfg.ppo
+  dist = nets.parametric_action_distribution
+  policy = functools.partial(nets.policy_network.apply, normalizer, params.policy)
+  value = functools.partial(nets.value_network.apply, normalizer, params.value)
+  time_major = lambda x: jnp.swapaxes(x, 0, 1)
+
+  outputs = policy(batch.obs)                                          # (N, T, 25)
+  baseline = value(batch.obs)                                          # (N, T)
+  vs, advantages = brax_losses.compute_gae(
+      truncation=time_major(batch.truncation), termination=time_major(batch.termination),
+      rewards=time_major(batch.reward), values=time_major(baseline),
+      bootstrap_value=value(batch.last_obs), lambda_=p.gae_lambda, discount=gamma)
+  vs, advantages = time_major(vs), time_major(advantages)
+  new_log_prob = log_prob(dist, outputs, batch.raw_action, jnp.zeros_like(batch.reward))
+
+  # Completed switching transitions are terminal: their return is their (extended) reward.
+  switch_outputs = policy(batch.switch_obs)
+  switch_baseline = value(batch.switch_obs)
+  switch_log_prob = jax.nn.log_sigmoid(switch_outputs[..., -1])
+
+  cat = lambda a, b: jnp.concatenate([a, b], axis=1)
+  mask = cat(batch.mask, batch.switch_mask)
+  adv = cat(advantages, batch.switch_reward - jax.lax.stop_gradient(switch_baseline))
+  target = cat(vs, batch.switch_reward)
+  values = cat(baseline, switch_baseline)
+  # Steps that are masked out get ratio 1 (not exp of whatever their stale log-probabilities give).
+  ratio = jnp.exp(jnp.where(mask > 0, cat(new_log_prob, switch_log_prob)
+                            - cat(batch.log_prob, batch.switch_log_prob), 0.0))
+  mean = _masked_mean(adv, mask)
+  adv = (adv - mean) / (jnp.sqrt(_masked_mean(jnp.square(adv - mean), mask)) + 1e-8)
+  surrogate = jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - p.clipping_epsilon,
+                                                1 + p.clipping_epsilon) * adv)
+  policy_loss = -_masked_mean(surrogate, mask)
+  v_loss = 0.5 * 0.5 * _masked_mean(jnp.square(target - values), mask)   # Brax: 0.5 * vf_coef 0.5
+  # Entropy: the switch bit's everywhere, the torques' where the setup policy kept control.
+  logits = cat(outputs[..., -1], switch_outputs[..., -1])
+  p_switch = jax.nn.sigmoid(logits)
+  bernoulli = -(p_switch * jax.nn.log_sigmoid(logits) + (1 - p_switch) * jax.nn.log_sigmoid(-logits))
+  torques = dist.entropy(outputs[..., :-1], key)
+  entropy = _masked_mean(bernoulli, mask) + _masked_mean(torques, batch.mask)
+  total = policy_loss + v_loss - p.entropy_cost * entropy
+  return total, dict(policy_loss=policy_loss, v_loss=v_loss, entropy=entropy,
+                     transitions=jnp.sum(mask), kl_approx=_masked_mean(-jnp.log(ratio), mask))
+
+
+def make_networks(system_env, walk_cfg, target_cfg) -> Networks:
+  w = walk_cfg.ppo
+  setup = networks.make_ppo_networks(
+      system_env.observation_size, system_env.action_size, training._normalizer(walk_cfg),
+      policy_hidden_layer_sizes=tuple(w.policy_hidden), value_hidden_layer_sizes=tuple(w.value_hidden),
+      depth_pool=int(w.depth_pool), depth_features=int(w.depth_features), switch_output=True)
+  target = training.network_factory(target_cfg.ppo)(
+      system_env.observation_size, system_env.action_size,
+      preprocess_observations_fn=training._normalizer(target_cfg))
+  return Networks(setup, target.value_network.apply)
+
+
+def initial_params(cfg, nets: Networks, walk_params, key):
+  """(normalizer, policy, value) of an untrained setup policy: the walk policy's normalizer; the
+  walk policy's params (or random ones) plus a switch output of bias `init_switch_prob`; a fresh
+  value network."""
+  walk_norm, walk_policy, _ = walk_params
+  k_policy, k_value = jax.random.split(key)
+  if cfg.init == "walk":
+    policy = walk_policy
+  else:
+    fresh = nets.setup.policy_network.init(k_policy)
+    names = networks.layer_names(fresh)
+    last = fresh["params"]["MLP_0"][names[-1]]   # drop the switch column, then add it as for walk
+    policy = networks.with_output_layer(fresh, last["kernel"][:, :-1], last["bias"][:-1])
+  policy = controller.with_switch_output(policy, switch_logit(cfg.init_switch_prob))
+  return walk_norm, policy, nets.setup.value_network.init(k_value)
+
+
+def load_frozen(cfg):
+  """(Frozen, walk params, walk config, target config, their manifests) from the run config's
+  walk and target checkpoints."""
+  walk_params, walk_cfg, walk_manifest = training.load_params(cfg.walk_checkpoint)
+  target_params, target_cfg, target_manifest = training.load_params(cfg.target_checkpoint)
+  for path, got, want in ((cfg.walk_checkpoint, walk_cfg, "walk"),
+                          (cfg.target_checkpoint, target_cfg, "target")):
+    if got.get("kind", "walk") != want:
+      raise ValueError(f"{path} holds a {got.get('kind', 'walk')} policy, not a {want} policy")
+  if target_cfg.env.terrain != cfg.terrain:
+    raise ValueError(f"{cfg.target_checkpoint} is a target policy for {target_cfg.env.terrain!r}, "
+                     f"not {cfg.terrain!r}")
+  frozen = Frozen(walk=(walk_params[0], controller.with_switch_output(walk_params[1])),
+                  target=(target_params[0], controller.with_switch_output(target_params[1])),
+                  target_value=(target_params[0], target_params[2]))
+  return frozen, walk_params, walk_cfg, target_cfg, dict(walk=walk_manifest, target=target_manifest)
+
+
+def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: float):
+  """`iteration(train_state, frozen, key) -> (train_state, metrics)`: one rollout and PPO update
+  (see the module docstring), jitted."""
+  p = cfg.ppo
+  n, t = int(p.num_envs), int(p.unroll_length)
+  wrapped = env_lib.BatchedDepthWrapper(env_lib.brax_training.VmapWrapper(system_env)) \
+      if system_env.config.depth == "external" else env_lib.brax_training.VmapWrapper(system_env)
+  dist = nets.setup.parametric_action_distribution
+  policy_apply = nets.setup.policy_network.apply
+  switch = system.switch_roles(system_env)
+  tau_theta = jax.vmap(system_env.tau_theta)
+  info_keys = tuple(system.initial_info(1))
+  optimizer = optax.chain(optax.clip_by_global_norm(p.max_grad_norm), optax.adam(p.learning_rate))
+  update = gradients.gradient_update_fn(
+      functools.partial(loss, nets=nets.setup, cfg=cfg, gamma=gamma), optimizer,
+      pmap_axis_name=None, has_aux=True)
+
+  def control_step(ts: TrainState, frozen: Frozen, first, carry, key):
+    state, pending, steps = carry
+    policies = controller.stack(frozen.walk, (ts.normalizer, ts.params.policy), frozen.target)
+    outputs = controller.role_outputs(policy_apply, policies, state.obs)    # (3, N, 25)
+    setup_out = outputs[controller.SETUP]
+    k_torque, k_switch = jax.random.split(key)
+    raw = dist.sample_no_postprocessing(setup_out[:, :-1], k_torque)
+    b = jax.random.bernoulli(k_switch, jax.nn.sigmoid(setup_out[:, -1]))
+    old_role = state.info["role"]
+    state = switch(state, jnp.where(b, 1.0, -1.0))
+    role = state.info["role"]
+    switched = (role == controller.TARGET) & (old_role != controller.TARGET)
+    kept = role == controller.SETUP
+    setup_action = dist.postprocess(raw)
+    frozen_action = dist.mode(controller.select(outputs, role)[:, :-1])
+    nxt = wrapped.step(state, jnp.where(kept[:, None], setup_action, frozen_action))
+
+    steps = steps + 1
+    terminal = nxt.done > 0                                  # a fall or the goal
+    truncated = (steps >= p.episode_length) & ~terminal
+    phase_over = (role == controller.TARGET) & tau_theta(nxt.pipeline_state)
+    end = terminal | truncated | phase_over
+    target_value = lambda obs: nets.target_value_apply(*frozen.target_value, obs)
+    scores = setup_rewards.StepScores(
+        target_reward=nxt.metrics["target_reward"], value=target_value(state.obs),
+        next_value=jnp.where(terminal, 0.0, target_value(nxt.obs)), setup_action=setup_action,
+        target_action=dist.mode(outputs[controller.TARGET, :, :-1]))
+    reward = setup_rewards.reward(scores, gamma, cfg.reward)
+    total, waiting, completed = setup_rewards.extend(pending.reward, pending.waiting, switched,
+                                                     reward, end, bool(cfg.reward.extended))
+    pick = lambda on, a, b: jnp.where(on.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
+    pending = Pending(obs=jax.tree.map(functools.partial(pick, switched), state.obs, pending.obs),
+                      log_prob=jnp.where(switched, jax.nn.log_sigmoid(setup_out[:, -1]),
+                                         pending.log_prob),
+                      reward=total, waiting=waiting)
+    out = dict(
+        obs=state.obs, raw_action=raw,
+        log_prob=log_prob(dist, setup_out, raw, jnp.zeros(n)), reward=reward,
+        termination=terminal.astype(jnp.float32),
+        truncation=(~kept | truncated).astype(jnp.float32),
+        mask=(kept & ~truncated).astype(jnp.float32),
+        switch_obs=pending.obs, switch_log_prob=pending.log_prob, switch_reward=total,
+        # A phase cut short by the time limit has an incomplete return: left out.
+        switch_mask=(completed & (terminal | phase_over)).astype(jnp.float32),
+        stats=dict(ended=end, success=phase_over, fell=nxt.metrics["fell"] > 0, switched=switched,
+                   decided=kept | switched, reward=reward,
+                   switch_distance=jnp.where(switched, nxt.pipeline_state.terrain.artifact_start[:, 0]
+                                             - state.pipeline_state.data.qpos[:, 0], 0.0)))
+    # Restart ended envs from this iteration's starts (roles back to walk).
+    restart = functools.partial(pick, end)
+    nxt = nxt.replace(pipeline_state=jax.tree.map(restart, first.pipeline_state, nxt.pipeline_state),
+                      obs=jax.tree.map(restart, first.obs, nxt.obs),
+                      info={**nxt.info, **{k: restart(first.info[k], nxt.info[k]) for k in info_keys}})
+    return (nxt, pending, jnp.where(end, 0, steps)), out
+
+  def iteration(ts: TrainState, frozen: Frozen, key):
+    k_starts, k_roll, k_update = jax.random.split(key, 3)
+    first = wrapped.reset(jax.random.split(k_starts, n))
+    first.info.update(system.initial_info(n))
+    step = functools.partial(control_step, ts, frozen, first)
+    (env_state, pending, steps), out = jax.lax.scan(
+        step, (ts.env_state, ts.pending, ts.steps), jax.random.split(k_roll, t))
+    stats = out.pop("stats")
+    env_major = lambda x: jnp.swapaxes(x, 0, 1)
+    batch = Batch(last_obs=env_state.obs, **jax.tree.map(env_major, out))
+    normalizer = running_statistics.update(ts.normalizer, {"state": batch.obs["state"]},
+                                           weights=batch.mask)
+    normalizer = running_statistics.update(normalizer, {"state": batch.switch_obs["state"]},
+                                           weights=batch.switch_mask)
+
+    def sgd_epoch(carry, key):
+      params, opt_state = carry
+      k_perm, k_grad = jax.random.split(key)
+      order = jax.random.permutation(k_perm, n)
+      minibatches = jax.tree.map(
+          lambda x: x[order].reshape((p.num_minibatches, n // p.num_minibatches) + x.shape[1:]), batch)
+
+      def sgd_step(carry, mb_and_key):
+        params, opt_state = carry
+        mb, k = mb_and_key
+        (_, metrics), params, opt_state = update(params, normalizer, mb, k, optimizer_state=opt_state)
+        return (params, opt_state), metrics
+      return jax.lax.scan(sgd_step, (params, opt_state),
+                          (minibatches, jax.random.split(k_grad, p.num_minibatches)))
+
+    (params, opt_state), loss_metrics = jax.lax.scan(
+        sgd_epoch, (ts.params, ts.opt_state), jax.random.split(k_update, p.num_updates_per_batch))
+    ended = jnp.sum(stats["ended"])
+    metrics = {f"training/{k}": jnp.mean(v) for k, v in loss_metrics.items()}
+    metrics.update({
+        "episode/episodes": ended,
+        "episode/success": jnp.sum(stats["success"]) / jnp.maximum(ended, 1),
+        "episode/fell": jnp.sum(stats["fell"] & stats["ended"]) / jnp.maximum(ended, 1),
+        "episode/switches": jnp.sum(stats["switched"]),
+        "episode/switch_distance": jnp.sum(stats["switch_distance"]) / jnp.maximum(
+            jnp.sum(stats["switched"]), 1),
+        "episode/setup_share": jnp.mean(stats["decided"]),
+        "episode/setup_reward": jnp.sum(stats["reward"] * stats["decided"]) / jnp.maximum(
+            jnp.sum(stats["decided"]), 1),
+        "episode/setup_transitions": jnp.sum(batch.mask) + jnp.sum(batch.switch_mask)})
+    return TrainState(normalizer, params, opt_state, env_state, pending, steps), metrics
+
+  def init_state(setup_params, key):
+    """The TrainState of (normalizer, policy, value) setup params: fresh envs and optimizer."""
+    normalizer, policy, value = setup_params
+    params = brax_losses.PPONetworkParams(policy=policy, value=value)
+    state = wrapped.reset(jax.random.split(key, n))
+    state.info.update(system.initial_info(n))
+    pending = Pending(obs=state.obs, log_prob=jnp.zeros(n), reward=jnp.zeros(n),
+                      waiting=jnp.zeros(n, bool))
+    return TrainState(normalizer, params, optimizer.init(params), state, pending,
+                      jnp.zeros(n, jnp.int32))
+
+  return jax.jit(iteration), jax.jit(init_state)
+
+
+def env_steps_per_iteration(cfg) -> int:
+  return int(cfg.ppo.num_envs) * int(cfg.ppo.unroll_length)
+
+
+def train(cfg: ml_collections.ConfigDict, out, resume: bool = False, progress: bool = True):
+  """Trains (or resumes) the setup policy run in `out`: CSV/TensorBoard logs, a progress bar,
+  checkpoints (latest/ every `checkpoint_minutes`, best/ at the best evaluation) with the same
+  resume behaviour as training.train (params and step count kept; optimizer state, PRNG stream and
+  the held-back switching transitions start afresh). Returns (setup params, last eval summary)."""
+  check_config(cfg)
+  out = pathlib.Path(out)
+  latest, best = out / training.LATEST, out / training.BEST
+  if latest.exists() and not resume:
+    raise FileExistsError(f"{out} already holds a run ({latest}); pass --resume or another --out")
+  frozen, walk_params, walk_cfg, target_cfg, sources = load_frozen(cfg)
+  system_env = env_lib.BipedEnv(system.env_config(walk_cfg, target_cfg))
+  nets = make_networks(system_env, walk_cfg, target_cfg)
+  gamma = float(target_cfg.ppo.discounting)      # the paper: the target's discount
+  like = initial_params(cfg, nets, walk_params, jax.random.PRNGKey(int(cfg.ppo.seed)))
+  start_step, start_wall, params = 0, 0.0, like
+  if resume:
+    manifest = checkpoints.read_manifest(latest)
+    start_step, start_wall = int(manifest["env_steps"]), float(manifest["wall_clock_s"])
+    params = checkpoints.load(latest, like=like)
+  if start_step >= int(cfg.ppo.num_timesteps):
+    raise ValueError(f"{latest} already has {start_step} >= num_timesteps={cfg.ppo.num_timesteps} steps")
+  out.mkdir(parents=True, exist_ok=True)
+  if not resume:
+    for stale in (training.EVAL_CSV, training.TRAINING_CSV, "tb", training.BEST):
+      path = out / stale
+      shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
+  else:
+    for name in (training.EVAL_CSV, training.TRAINING_CSV):
+      training.truncate_csv(out / name, start_step)
+  (out / "config.json").write_text(cfg.to_json(indent=2))
+
+  iteration, init_state = make_iteration(system_env, nets, cfg, gamma)
+  evaluate_system = system.make_rollout(system_env, nets.setup.policy_network.apply,
+                                        nets.setup.parametric_action_distribution,
+                                        int(cfg.ppo.num_eval_envs), int(cfg.ppo.eval_horizon),
+                                        system.role_indices(cfg.ppo.eval_sampled_roles))
+  per_iteration = env_steps_per_iteration(cfg)
+  iterations = math.ceil((int(cfg.ppo.num_timesteps) - start_step) / per_iteration)
+  logger = training.RunLogger(out, start_step + iterations * per_iteration, start_step,
+                              show_bar=progress)
+  revision = checkpoints.git_revision()
+  key = jax.random.PRNGKey(int(cfg.ppo.seed) + start_step)
+  key, k_init = jax.random.split(key)
+  ts = init_state(params, k_init)
+  t0 = time.time()
+  last = dict(save=t0, eval={}, eval_step=None, training={},
+              time_to_criterion=manifest.get("time_to_criterion") if resume else None,
+              best=(checkpoints.read_manifest(best)["metrics"].get("eval/episode_success", -1.0)
+                    if resume and best.exists() else -1.0))
+  sources = {name: dict(checkpoint=str(getattr(cfg, f"{name}_checkpoint")),
+                        env_steps=m.get("env_steps"), git_revision=m.get("git_revision"))
+             for name, m in sources.items()}
+
+  def setup_params(ts):
+    return ts.normalizer, ts.params.policy, ts.params.value
+
+  def save(where, step):
+    checkpoints.save(where, setup_params(ts), dict(
+        config=cfg.to_dict(), seed=int(cfg.ppo.seed), env_steps=step,
+        wall_clock_s=round(start_wall + time.time() - t0, 1), metrics=last["eval"],
+        metrics_env_steps=last["eval_step"], training_metrics=last["training"],
+        time_to_criterion=last["time_to_criterion"], frozen_policies=sources, gamma=gamma,
+        git_revision=revision))
+
+  def evaluate(step):
+    policies = controller.stack(frozen.walk, (ts.normalizer, ts.params.policy), frozen.target)
+    result, switches = evaluate_system(policies, jax.random.PRNGKey(int(cfg.ppo.seed) + 1))
+    summary = system.switch_summary(result, switches)
+    metrics = {"eval/episode_success": summary["success"] / 100.0,
+               "eval/episode_distance": summary["distance"] / 100.0,
+               "eval/episode_fell": summary["fell"] / 100.0,
+               "eval/switched": summary["switched"] / 100.0,
+               "eval/mean_switch_x": summary["mean_switch_x"] if summary["mean_switch_x"] is not None
+               else math.nan}
+    last["eval"], last["eval_step"] = metrics, step
+    wall = start_wall + time.time() - t0
+    if last["time_to_criterion"] is None and metrics["eval/episode_success"] >= cfg.success_criterion:
+      last["time_to_criterion"] = dict(env_steps=step, wall_clock_s=round(wall, 1),
+                                       eval_success=metrics["eval/episode_success"])
+    logger.log(step, metrics, wall)
+    if metrics["eval/episode_success"] > last["best"]:
+      last["best"] = metrics["eval/episode_success"]
+      save(best, step)
+
+  step = start_step
+  if not resume:
+    evaluate(step)   # the initialisation: the walk policy that never switches (or random)
+  for i in range(iterations):
+    tick = time.time()
+    key, k = jax.random.split(key)
+    ts, metrics = iteration(ts, frozen, k)
+    step += per_iteration
+    scalars = {k: float(v) for k, v in metrics.items()}
+    scalars["episode/sps"] = per_iteration / max(time.time() - tick, 1e-9)
+    last["training"] = scalars
+    logger.log(step, scalars, start_wall + time.time() - t0)
+    if (i + 1) % int(cfg.ppo.eval_every) == 0 or i + 1 == iterations:
+      evaluate(step)
+    if time.time() - last["save"] >= 60.0 * cfg.checkpoint_minutes:
+      save(latest, step)
+      last["save"] = time.time()
+  save(latest, step)
+  logger.close()
+  return setup_params(ts), last["eval"]
+
+
+def load(walk_checkpoint, target_checkpoint, setup_checkpoint):
+  """(system.Setup with the trained setup policy, system env) for evaluation."""
+  manifest = checkpoints.read_manifest(setup_checkpoint)
+  cfg = ml_collections.ConfigDict(manifest["config"])
+  if cfg.get("kind") != "setup":
+    raise ValueError(f"{setup_checkpoint} holds a {cfg.get('kind', 'walk')} policy, not a setup policy")
+  cfg.walk_checkpoint, cfg.target_checkpoint = str(walk_checkpoint), str(target_checkpoint)
+  frozen, walk_params, walk_cfg, target_cfg, _ = load_frozen(cfg)
+  system_env = env_lib.BipedEnv(system.env_config(walk_cfg, target_cfg))
+  nets = make_networks(system_env, walk_cfg, target_cfg)
+  like = initial_params(cfg, nets, walk_params, jax.random.PRNGKey(0))
+  normalizer, policy, _ = checkpoints.load(setup_checkpoint, like=like)
+  policies = controller.stack(frozen.walk, (normalizer, policy), frozen.target)
+  return system.Setup(policies, nets.setup.policy_network.apply,
+                      nets.setup.parametric_action_distribution), system_env

@@ -1,0 +1,265 @@
+"""Setup policies (Algorithm 1): the initialisation surgery, the reward variants, the extended reward's
+bookkeeping, the masked PPO loss, and train.py setup / eval.py single end to end on tiny policies."""
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brax.training.acme import running_statistics
+
+from mjx_setup import checkpoints
+from mjx_setup import controller
+from mjx_setup import networks
+from mjx_setup import setup_ppo
+from mjx_setup import setup_rewards
+from mjx_setup import training
+
+OBS_SIZE = {"state": (51,), "pixels/depth": (48, 48, 1)}
+
+
+def tiny_nets():
+  setup = networks.make_ppo_networks(OBS_SIZE, 12, running_statistics.normalize,
+                                     policy_hidden_layer_sizes=(16,), value_hidden_layer_sizes=(16,),
+                                     switch_output=True)
+  return setup_ppo.Networks(setup, None)
+
+
+def random_obs(key, batch):
+  ks, kd = jax.random.split(key)
+  return {"state": jax.random.normal(ks, batch + (51,)),
+          "pixels/depth": jax.random.uniform(kd, batch + (48, 48, 1))}
+
+
+@pytest.fixture(scope="module")
+def walk_params():
+  plain = networks.make_ppo_networks(OBS_SIZE, 12, running_statistics.normalize,
+                                     policy_hidden_layer_sizes=(16,), value_hidden_layer_sizes=(16,))
+  normalizer = running_statistics.init_state(
+      {"state": jax.ShapeDtypeStruct(OBS_SIZE["state"], jnp.float32)})
+  return plain, (normalizer, plain.policy_network.init(jax.random.PRNGKey(0)),
+                 plain.value_network.init(jax.random.PRNGKey(1)))
+
+
+def test_setup_policy_starts_as_the_walk_policy_and_does_not_switch(walk_params):
+  plain, walk = walk_params
+  nets = tiny_nets()
+  cfg = setup_ppo.run_config("jump")
+  normalizer, policy, _ = setup_ppo.initial_params(cfg, nets, walk, jax.random.PRNGKey(2))
+  obs = random_obs(jax.random.PRNGKey(3), (32,))
+  dist = nets.setup.parametric_action_distribution
+  walk_out = plain.policy_network.apply(walk[0], walk[1], obs)
+  setup_out = nets.setup.policy_network.apply(normalizer, policy, obs)
+  np.testing.assert_array_equal(np.asarray(dist.mode(setup_out[:, :-1])), np.asarray(dist.mode(walk_out)))
+  # Deterministically it never switches; sampled, it switches with init_switch_prob per step.
+  np.testing.assert_allclose(np.asarray(jax.nn.sigmoid(setup_out[:, -1])), cfg.init_switch_prob, rtol=1e-4)
+  assert np.all(np.asarray(controller.step_roles(jnp.full(32, controller.SETUP), jnp.ones(32, bool),
+                                                 jnp.zeros(32, bool), setup_out[:, -1]))
+                == controller.SETUP)
+  cfg.init = "random"   # --no-init: other actions, the same switch output
+  _, fresh, _ = setup_ppo.initial_params(cfg, nets, walk, jax.random.PRNGKey(2))
+  fresh_out = nets.setup.policy_network.apply(normalizer, fresh, obs)
+  assert not np.allclose(np.asarray(fresh_out[:, :-1]), np.asarray(setup_out[:, :-1]))
+  np.testing.assert_allclose(np.asarray(fresh_out[:, -1]), np.asarray(setup_out[:, -1]), rtol=1e-6)
+
+
+def test_each_reward_variant_is_the_papers_formula():
+  scores = setup_rewards.StepScores(
+      target_reward=jnp.array([1.0, 1.0, 1.0]), value=jnp.array([50.0, 50.0, 50.0]),
+      next_value=jnp.array([49.0 / 0.99, 49.0 / 0.99 + 1 / 0.99, 0.0]),   # A_hat = 0, 1, -49
+      setup_action=jnp.zeros((3, 12)), target_action=jnp.stack([jnp.zeros(12), jnp.full(12, 0.5),
+                                                                jnp.ones(12)]))
+  params = setup_rewards.default_params()
+  got = {}
+  for name in setup_rewards.REWARDS:
+    params.name = name
+    got[name] = np.asarray(setup_rewards.reward(scores, 0.99, params))
+  np.testing.assert_allclose(got["original"], [1.0, 1.0, 1.0])
+  np.testing.assert_allclose(got["constant"], [1.5, 1.5, 1.5])
+  np.testing.assert_allclose(got["target_torque"], np.exp(-2.0 * np.array([0.0, 0.25, 1.0])), rtol=1e-6)
+  np.testing.assert_allclose(got["target_value"], [0.5, 0.5, 0.5])
+  # AWTV: the full target value where its TD error is 0, x0.85 at A_hat = 1, nothing at A_hat = -49.
+  np.testing.assert_allclose(got["awtv"], [0.5, 0.5 * 0.85, 0.0], atol=1e-5)
+  params.name = "progress"
+  with pytest.raises(ValueError, match="'progress'"):
+    setup_rewards.reward(scores, 0.99, params)
+
+
+def algorithm_1(events, extended=True):
+  """The setup policy's stored rewards per Algorithm 1 (as setup_rewards reads it), one env: events
+  are (who acts, r_hat, target phase ends) with who in default / setup / switch (the setup policy's
+  switching step) / target."""
+  stored, after_switch = [], False
+  for who, r_hat, end in events:
+    if who in ("setup", "switch"):
+      stored.append(r_hat)
+      after_switch = who == "switch"
+    elif who == "target" and after_switch and extended:
+      stored[-1] += r_hat            # r_final += r_hat
+    if end:
+      after_switch = False
+  return stored
+
+
+# Three envs over 10 steps; env 1's target phase is still running at step 5, where an iteration ends.
+EVENTS = [
+    [("default", .1, 0), ("setup", .2, 0), ("switch", .3, 0), ("target", .4, 0), ("target", .5, 1),
+     ("default", .9, 0), ("setup", .7, 0), ("setup", .6, 0), ("switch", .2, 0), ("target", .1, 1)],
+    [("setup", .5, 0), ("setup", .5, 0), ("setup", .5, 0), ("switch", 1., 0), ("target", 2., 0),
+     ("target", 3., 0), ("target", 4., 0), ("target", 5., 1), ("default", 9., 0), ("default", 9., 0)],
+    [("setup", .3, 0), ("switch", .1, 0), ("target", -.2, 1), ("default", 9., 0), ("setup", .4, 0),
+     ("setup", .4, 0), ("setup", .4, 0), ("setup", .4, 0), ("setup", .4, 0), ("setup", .4, 0)],
+]
+
+
+@pytest.mark.parametrize("extended", [True, False])
+def test_extended_reward_bookkeeping_gives_algorithm_1s_sums(extended):
+  who = np.array([[e[0] for e in env] for env in EVENTS]).T        # (T, B)
+  r_hat = jnp.asarray(np.array([[e[1] for e in env] for env in EVENTS]).T, jnp.float32)
+  end = jnp.asarray(np.array([[e[2] for e in env] for env in EVENTS]).T, bool)
+  switched = jnp.asarray(who == "switch")
+  kept = who == "setup"
+
+  def step(carry, xs):
+    total, waiting = carry
+    total, waiting, completed = setup_rewards.extend(total, waiting, *xs, extended=extended)
+    return (total, waiting), (total, completed)
+
+  carry = (jnp.zeros(3), jnp.zeros(3, bool))
+  outs = []
+  for part in (slice(0, 5), slice(5, 10)):   # two iterations: the pending transition carries over
+    carry, out = jax.lax.scan(step, carry, (switched[part], r_hat[part], end[part]))
+    outs.append(out)
+  totals = np.concatenate([np.asarray(o[0]) for o in outs])
+  completed = np.concatenate([np.asarray(o[1]) for o in outs])
+  for b in range(3):
+    # Stored rewards in step order: kept-control steps in place, a switch where it completed.
+    mine = sorted([(t, float(r_hat[t, b])) for t in range(10) if kept[t, b]]
+                  + [(max(s for s in range(t + 1) if who[s, b] == "switch"), float(totals[t, b]))
+                     for t in range(10) if completed[t, b]])
+    np.testing.assert_allclose([r for _, r in mine], algorithm_1(EVENTS[b], extended)[:len(mine)],
+                               rtol=1e-6)
+  # Env 1's switch at step 3 completed at step 7, in the second iteration, with 1 + 2 + 3 + 4 + 5.
+  assert completed[7, 1] and totals[7, 1] == pytest.approx(15.0 if extended else 1.0)
+  assert not completed[:, 2][3:].any() and bool(np.asarray(carry[1])[2]) is False
+
+
+def hand_made_batch(key):
+  """Env 0: walk, walk, setup, setup, its switching step, target (completing the switch); env 1:
+  setup throughout."""
+  n, t = 2, 6
+  k_obs, k_raw, k_last, k_switch = jax.random.split(key, 4)
+  mask = np.array([[0, 0, 1, 1, 0, 0], [1] * 6], np.float32)
+  switch_mask = np.zeros((n, t), np.float32)
+  switch_mask[0, 5] = 1.0
+  obs = random_obs(k_obs, (n, t))
+  return setup_ppo.Batch(
+      obs=obs, raw_action=jax.random.normal(k_raw, (n, t, 12)), log_prob=jnp.full((n, t), -10.0),
+      reward=jnp.linspace(0.1, 1.2, n * t).reshape(n, t), termination=jnp.zeros((n, t)),
+      truncation=jnp.asarray(1.0 - mask), mask=jnp.asarray(mask), last_obs=random_obs(k_last, (n,)),
+      switch_obs=jax.tree.map(lambda x: x.at[0, 5].set(x[0, 4]), obs),
+      switch_log_prob=jnp.full((n, t), -4.6), switch_reward=jnp.full((n, t), 3.0),
+      switch_mask=jnp.asarray(switch_mask))
+
+
+def test_masked_loss_ignores_steps_the_setup_policy_did_not_decide(walk_params):
+  _, walk = walk_params
+  nets = tiny_nets()
+  cfg = setup_ppo.run_config("jump")
+  normalizer, policy, value = setup_ppo.initial_params(cfg, nets, walk, jax.random.PRNGKey(4))
+  params = setup_ppo.brax_losses.PPONetworkParams(policy=policy, value=value)
+  grad = jax.jit(jax.grad(lambda p, b: setup_ppo.loss(p, normalizer, b, jax.random.PRNGKey(5),
+                                                      nets.setup, cfg, 0.99)[0]))
+  batch = hand_made_batch(jax.random.PRNGKey(6))
+  base = grad(params, batch)
+
+  def changed(batch, env, steps):
+    noise = lambda x: x.at[env, steps].set(x[env, steps] * 3.0 + 1.0)
+    return batch._replace(obs=jax.tree.map(noise, batch.obs), raw_action=noise(batch.raw_action),
+                          reward=noise(batch.reward), log_prob=noise(batch.log_prob))
+
+  walk_and_target = np.array([0, 1, 5])      # env 0's steps taken by the walk and target policies
+  same = grad(params, changed(batch, 0, walk_and_target))
+  for a, b in zip(jax.tree.leaves(base), jax.tree.leaves(same)):
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-9)
+  other = grad(params, changed(batch, 1, np.array([2])))   # a setup step does count
+  assert any(not np.allclose(np.asarray(a), np.asarray(b))
+             for a, b in zip(jax.tree.leaves(base), jax.tree.leaves(other)))
+  # So does the switching transition, through its reward.
+  switched = grad(params, batch._replace(switch_reward=batch.switch_reward * 2.0))
+  assert any(not np.allclose(np.asarray(a), np.asarray(b))
+             for a, b in zip(jax.tree.leaves(base), jax.tree.leaves(switched)))
+
+
+# -- end to end on tiny untrained walk and target policies ------------------------------------
+
+
+def tiny_policy_checkpoint(path, kind):
+  cfg = training.run_config(kind, None if kind == "walk" else "jump")
+  cfg.env.depth = "off"
+  cfg.ppo.policy_hidden, cfg.ppo.value_hidden = (16,), (16,)
+  checkpoints.save(path, training.initial_params(cfg),
+                   dict(config=cfg.to_dict(), env_steps=0, wall_clock_s=0.0, git_revision="test"))
+  return path
+
+
+def tiny_setup_config(tmp):
+  cfg = setup_ppo.run_config("jump")
+  cfg.walk_checkpoint = str(tiny_policy_checkpoint(tmp / "walk", "walk"))
+  cfg.target_checkpoint = str(tiny_policy_checkpoint(tmp / "target", "target"))
+  p = cfg.ppo
+  p.num_envs, p.unroll_length, p.num_minibatches, p.num_updates_per_batch = 4, 8, 2, 1
+  p.num_timesteps, p.episode_length, p.eval_every = 64, 40, 1
+  p.num_eval_envs, p.eval_horizon = 2, 16
+  cfg.checkpoint_minutes = 0.0
+  return cfg
+
+
+@pytest.fixture(scope="module")
+def setup_run(tmp_path_factory):
+  tmp = tmp_path_factory.mktemp("setup")
+  cfg = tiny_setup_config(tmp)
+  out = tmp / "setup_jump"
+  setup_ppo.train(cfg, out, progress=False)
+  first = checkpoints.read_manifest(out / "latest")
+  cfg.ppo.num_timesteps = 96
+  setup_ppo.train(cfg, out, resume=True, progress=False)
+  return cfg, out, first, tmp
+
+
+def test_setup_run_logs_checkpoints_and_resumes(setup_run):
+  import csv
+  cfg, out, first, _ = setup_run
+  assert first["env_steps"] == 64 and first["config"]["kind"] == "setup"
+  assert first["frozen_policies"]["walk"]["checkpoint"] == cfg.walk_checkpoint
+  assert first["gamma"] == pytest.approx(0.99)
+  resumed = checkpoints.read_manifest(out / "latest")
+  assert resumed["env_steps"] == 96 and resumed["wall_clock_s"] >= first["wall_clock_s"]
+  with (out / "metrics.csv").open() as f:
+    evals = list(csv.DictReader(f))
+  assert [int(r["step"]) for r in evals] == [0, 32, 64, 96]
+  assert all(0.0 <= float(r["eval/episode_success"]) <= 1.0 for r in evals)
+  with (out / "training.csv").open() as f:
+    rows = list(csv.DictReader(f))
+  assert [int(r["step"]) for r in rows] == [32, 64, 96]
+  for r in rows:
+    assert 0.0 < float(r["episode/setup_share"]) <= 1.0 and np.isfinite(float(r["training/v_loss"]))
+  assert (out / "best" / "manifest.json").exists() and (out / "learning_curve.png").exists()
+
+
+def test_eval_single_writes_the_papers_table(setup_run, capsys):
+  import eval as eval_cli
+  _, out, _, tmp = setup_run
+  assert eval_cli.main(["single", "--terrain", "jump", "--checkpoint", str(out / "latest"),
+                        "--episodes", "2", "--horizon", "16", "--out", str(tmp / "results"),
+                        "--sampled-roles", "walk,setup", "--json"]) == 0
+  report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+  assert report["sampled_roles"] == ["default", "setup"]   # (test_system covers the mean actions)
+  for row in ("setup", "no_setup"):
+    assert set(report[row]) >= {"success", "distance", "switched", "mean_switch_x"}
+  assert report["env_steps"] == 96
+  table = (tmp / "results" / "single_jump.md").read_text()
+  assert "No Setup Policy" in table and "82.2" in table and "1.5" in table
+  assert (tmp / "results" / "single_jump.png").exists()
+  with pytest.raises(ValueError, match="not a setup policy"):
+    eval_cli.main(["single", "--terrain", "jump", "--checkpoint", str(tmp / "walk")])
