@@ -118,7 +118,10 @@ def _match(params, like, where):
       if value.shape != np.shape(leaf):
         raise CheckpointError(f"checkpoint {where}: {name}/{key} has shape {value.shape}, the "
                               f"config expects {np.shape(leaf)}")
-      leaves.append(jax.numpy.asarray(value, dtype=np.asarray(leaf).dtype))
+      if isinstance(leaf, (int, float)):   # a Python scalar stays one (the normalizer's std_eps):
+        leaves.append(type(leaf)(value))     # restored params keep the fresh ones' jit signature
+      else:
+        leaves.append(jax.numpy.asarray(value, dtype=np.asarray(leaf).dtype))
     out.append(jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(want), leaves))
   return tuple(out)
 

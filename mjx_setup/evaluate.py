@@ -22,6 +22,7 @@ class Episodes(NamedTuple):
   fell: np.ndarray       # (N,) bool
   steps: np.ndarray      # (N,) policy steps until done (or the horizon)
   speed: np.ndarray      # (N,) mean forward speed (m/s) while running
+  artifact_x: np.ndarray  # (N,) x where each episode's artifact starts (switch places are relative)
   trajectory: np.ndarray  # (steps of episode 0, nq): its qpos per policy step, for rendering
   heights: np.ndarray     # (nrow, ncol): episode 0's terrain
 
@@ -93,12 +94,13 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
     distance = jnp.clip((x_max - start_x) / (goal_x - start_x), 0.0, 1.0)
     x_end = state.pipeline_state.data.qpos[:, 0]
     speed = (x_end - start_x) / jnp.maximum(steps, 1) / env.dt
-    return (success, distance, fell, steps, speed, qpos0, state.pipeline_state.terrain.heights[0]), \
+    return (success, distance, fell, steps, speed, terrain.artifact_start[:, 0], qpos0,
+            terrain.heights[0]), \
         {k: state.info[k] for k in (info or {})}
 
   def run_with(params, key):
     episodes_out, final_info = go(params, key)
     out = [np.asarray(a) for a in episodes_out]
-    out[5] = out[5][:max(int(out[3][0]), 1)]   # episode 0 until its end
+    out[6] = out[6][:max(int(out[3][0]), 1)]   # episode 0 until its end
     return Episodes(*out), {k: np.asarray(v) for k, v in final_info.items()}
   return run_with

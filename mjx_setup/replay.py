@@ -86,7 +86,9 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
   first = jax.tree.map(lambda a: np.asarray(a[0]), starts.pipeline_state.terrain)
   return evaluate.Episodes(success=out["success"].astype(bool), distance=out["distance"],
                            fell=out["fell"].astype(bool), steps=out["steps"].astype(int),
-                           speed=out["speed"], trajectory=np.stack(trajectory), heights=first.heights)
+                           speed=out["speed"],
+                           artifact_x=np.asarray(starts.pipeline_state.terrain.artifact_start[:, 0]),
+                           trajectory=np.stack(trajectory), heights=first.heights)
 
 
 def _contacts(data, geoms):

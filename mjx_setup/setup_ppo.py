@@ -273,9 +273,8 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
       functools.partial(loss, nets=nets.setup, cfg=cfg, gamma=gamma), optimizer,
       pmap_axis_name=None, has_aux=True)
 
-  def control_step(ts: TrainState, frozen: Frozen, first, carry, key):
+  def control_step(policies: controller.Policies, frozen: Frozen, first, carry, key):
     state, pending, steps = carry
-    policies = controller.stack(frozen.walk, (ts.normalizer, ts.params.policy), frozen.target)
     outputs = controller.role_outputs(policy_apply, policies, state.obs)    # (3, N, 25)
     setup_out = outputs[controller.SETUP]
     k_torque, k_switch = jax.random.split(key)
@@ -332,7 +331,9 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
     k_starts, k_roll, k_update = jax.random.split(key, 3)
     first = wrapped.reset(jax.random.split(k_starts, n))
     first.info.update(system.initial_info(n))
-    step = functools.partial(control_step, ts, frozen, first)
+    # The roles' params are fixed within the rollout: stacked once, outside the scan.
+    policies = controller.stack(frozen.walk, (ts.normalizer, ts.params.policy), frozen.target)
+    step = functools.partial(control_step, policies, frozen, first)
     (env_state, pending, steps), out = jax.lax.scan(
         step, (ts.env_state, ts.pending, ts.steps), jax.random.split(k_roll, t))
     stats = out.pop("stats")
@@ -367,8 +368,9 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
         "episode/success": jnp.sum(stats["success"]) / jnp.maximum(ended, 1),
         "episode/fell": jnp.sum(stats["fell"] & stats["ended"]) / jnp.maximum(ended, 1),
         "episode/switches": jnp.sum(stats["switched"]),
-        "episode/switch_distance": jnp.sum(stats["switch_distance"]) / jnp.maximum(
-            jnp.sum(stats["switched"]), 1),
+        # nan (a gap in the curve) in an iteration without a switch
+        "episode/switch_distance": jnp.sum(stats["switch_distance"]) / jnp.where(
+            jnp.sum(stats["switched"]) > 0, jnp.sum(stats["switched"]), jnp.nan),
         "episode/setup_share": jnp.mean(stats["decided"]),
         "episode/setup_reward": jnp.sum(stats["reward"] * stats["decided"]) / jnp.maximum(
             jnp.sum(stats["decided"]), 1),

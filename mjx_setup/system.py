@@ -159,13 +159,10 @@ def make_rollout(env: env_lib.BipedEnv, apply_fn, distribution, episodes: int, h
   artifact's start; nan if never) and whether tau_theta handed back to the walk policy."""
   run = evaluate.make_run(env, policy_act(env, apply_fn, distribution, sampled), episodes, horizon,
                           initial_info(episodes))
-  reset = jax.jit(jax.vmap(env.reset))
 
   def rollout_with(policies, key):
     result, final = run(policies, key)
-    artifact = np.asarray(reset(evaluate.start_keys(key, episodes)).pipeline_state.terrain
-                          .artifact_start[:, 0])
-    switch = np.where(np.isfinite(final["switch_x"]), final["switch_x"] - artifact, np.nan)
+    switch = np.where(np.isfinite(final["switch_x"]), final["switch_x"] - result.artifact_x, np.nan)
     return result, {"switch_x": switch, "returned": final["returned"]}
   return rollout_with
 

@@ -100,6 +100,10 @@ def run_config(kind: str = "walk", terrain: Optional[str] = None) -> ml_collecti
     env.assist.height_kp = 8000.0
     env.assist.height_kd = 800.0
     env.assist.speed_kp = 600.0
+    # Stage 2's level settles where success_step x success rate = failure_step x failure rate:
+    # at the default 0.1 / 0.05 (1/3 success) this run held at assistance ~0.38 for 2M steps;
+    # 0.025 settles at 1/5 success and keeps fading (0.37 -> 0.20 over 3.7M steps).
+    env.assist.failure_step = 0.025
     env.curriculum.difficulty = 0.2
     env.curriculum.difficulty_step = 0.1
     env.curriculum.push_step = 0.1
@@ -386,8 +390,8 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
       elif path.exists():
         path.unlink()
   else:   # rows a stopped run logged after its last checkpoint are redone from it
-    for name in (EVAL_CSV, TRAINING_CSV):
-      truncate_csv(out / name, start_step)
+    truncate_csv(out / TRAINING_CSV, start_step)
+    truncate_csv(out / EVAL_CSV, start_step - 1)   # Brax evaluates the restored params again
   (out / "config.json").write_text(cfg.to_json(indent=2))
 
   logger = RunLogger(out, start_step + planned_steps(remaining, cfg.ppo), start_step, show_bar=progress)

@@ -94,7 +94,18 @@ def test_resume_continues_the_step_count(run):
   assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(params))
   rows = (out / "metrics.csv").read_text().splitlines()[1:]
   steps = [int(float(r.split(",")[0])) for r in rows]
-  assert steps == sorted(steps) and steps[-1] >= second["env_steps"] - 1
+  assert steps == sorted(set(steps)) and steps[-1] >= second["env_steps"] - 1   # no repeated eval
+
+
+def test_restored_params_have_the_fresh_params_types(run):
+  # Same shapes, dtypes and weak types: a resumed run reuses the compiled functions (the
+  # persistent cache) instead of recompiling every one.
+  cfg, out, _ = run
+  fresh = training.initial_params(cfg)
+  restored = checkpoints.load(out / "latest", like=fresh)
+  assert jax.tree.structure(restored) == jax.tree.structure(fresh)
+  assert jax.tree.leaves(jax.tree.map(jax.typeof, restored)) == \
+      jax.tree.leaves(jax.tree.map(jax.typeof, fresh))
 
 
 def test_eval_runs_the_checkpoint_in_one_batch(run):
