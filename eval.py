@@ -2,7 +2,7 @@
 
   python eval.py walk --checkpoint runs/walk/latest --episodes 100 --json
   python eval.py target --terrain jump --checkpoint runs/target_jump/latest --json \
-      --walk-checkpoint assets/walk_in_progress/latest --value-check
+      --walk-checkpoint assets/walk_in_progress/best --value-check
   python eval.py single --terrain jump --checkpoint runs/setup_jump/latest --json
 
 walk: the walk policy alone on flat ground; Success % = walked to the goal (10 m) without falling.

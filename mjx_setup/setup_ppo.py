@@ -48,7 +48,7 @@ from mjx_setup import setup_rewards
 from mjx_setup import system
 from mjx_setup import training
 
-SHIPPED_WALK = "assets/walk_in_progress/latest"
+SHIPPED_WALK = "assets/walk_in_progress/best"   # the evaluated walker (latest/: resume)
 
 
 def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
