@@ -102,7 +102,7 @@ def run_config(kind: str = "walk", terrain: Optional[str] = None) -> ml_collecti
     env.assist.speed_kp = 600.0
     # Stage 2's level settles where success_step x success rate = failure_step x failure rate:
     # at the default 0.1 / 0.05 (1/3 success) this run held at assistance ~0.38 for 2M steps;
-    # 0.025 settles at 1/5 success and keeps fading (0.37 -> 0.20 over 3.7M steps).
+    # 0.025 settles at 1/5 success; the run then faded on (0.37 -> 0.17 over 4.9M steps).
     env.assist.failure_step = 0.025
     env.curriculum.difficulty = 0.2
     env.curriculum.difficulty_step = 0.1

@@ -98,8 +98,8 @@ def test_resume_continues_the_step_count(run):
 
 
 def test_restored_params_have_the_fresh_params_types(run):
-  # Same shapes, dtypes and weak types: a resumed run reuses the compiled functions (the
-  # persistent cache) instead of recompiling every one.
+  # Same shapes, dtypes and weak types: a Python scalar restored as an array (the normalizer's
+  # std_eps) would change the signature of every jitted function that takes the params.
   cfg, out, _ = run
   fresh = training.initial_params(cfg)
   restored = checkpoints.load(out / "latest", like=fresh)
