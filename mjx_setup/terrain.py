@@ -102,11 +102,13 @@ class GridSpec:
 
 SINGLE_GRID = GridSpec()
 SEQUENCE_GRID = GridSpec(length=37.0)
-# Flat walking: the goal is WALK_DISTANCE past ARTIFACT_X0 (10-12.2 m from the paper's starts), and
-# the field is wide because the state has no yaw: a walker keeps its start heading (|yaw| <= 0.3),
-# drifting up to 3.7 m sideways over 12 m.
+# Flat walking: the goal is WALK_DISTANCE past ARTIFACT_X0 (10-12.2 m from the paper's starts). The
+# field holds a whole 20 s training episode: a walker at 0.85 m/s covers 17 m, keeping its start
+# heading (the state has no yaw; |yaw| <= 0.3) it drifts up to 5 m sideways. On the earlier
+# 17 m x 10 m field nearly every training episode ended by walking off its end or side after the
+# goal, counted as a fall (fell 95-99% beside 60-70% success).
 WALK_DISTANCE = 10.0
-WALK_GRID = GridSpec(length=17.0, width=10.0)
+WALK_GRID = GridSpec(length=22.0, width=12.0)
 
 
 def grid_for(terrain: str) -> GridSpec:
