@@ -43,7 +43,7 @@ def rollout(env: env_lib.BipedEnv, policy: Callable, key: jax.Array, episodes: i
             horizon: int) -> Episodes:
   """Runs `episodes` envs for up to `horizon` policy steps; `policy(obs, key) -> action` (batched).
 
-  Each env stops at its first done (fall or goal) and is frozen from then on.
+  Each env's episode ends at its first done (fall or goal); its outcome is the one at that step.
   """
   return run(env, lambda state, k: (policy(state.obs, k), state), key, episodes, horizon)[0]
 
@@ -75,28 +75,32 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
     terrain = state.pipeline_state.terrain
     goal_x = terrain.artifact_end[:, 0] if env.config.get("success") == "tau_theta" else terrain.goal_x
 
-    def body(carry, k):
-      state, alive, steps, x_max = carry
-      action, state = act(params, state, k)
-      nxt = wrapped.step(state, action)
-      # Frozen envs keep their last state (so metrics stay those of the ending step).
-      nxt = jax.tree.map(lambda a, b: jnp.where(alive.reshape((-1,) + (1,) * (a.ndim - 1)), a, b),
-                         nxt, state)
-      x = nxt.pipeline_state.data.qpos[:, 0]
-      done = nxt.done > 0
-      carry = (nxt, alive & ~done, steps + alive, jnp.where(alive, jnp.maximum(x_max, x), x_max))
-      return carry, nxt.pipeline_state.data.qpos[0]
+    def outcome(state):
+      return dict(success=state.pipeline_state.succeeded, fell=state.metrics["fell"] > 0,
+                  x=state.pipeline_state.data.qpos[:, 0], info={k: state.info[k] for k in (info or {})})
 
-    init = (state, jnp.ones(episodes, bool), jnp.zeros(episodes, jnp.int32), start_x)
-    (state, alive, steps, x_max), qpos0 = jax.lax.scan(body, init, jax.random.split(k_act, horizon))
-    success = state.pipeline_state.succeeded
-    fell = state.metrics["fell"] > 0
+    def body(carry, k):
+      state, alive, steps, x_max, end = carry
+      action, state = act(params, state, k)
+      state = wrapped.step(state, action)
+      # An env whose episode ended runs on, its outcome kept from its end. Freezing its whole state
+      # instead froze the batch's depth clock with it (BatchedDepthWrapper reads env 0's), and the
+      # other envs' depth images stopped refreshing once env 0's episode was over.
+      end = jax.tree.map(lambda new, old: jnp.where(alive.reshape((-1,) + (1,) * (new.ndim - 1)),
+                                                    new, old), outcome(state), end)
+      x = state.pipeline_state.data.qpos[:, 0]
+      carry = (state, alive & ~(state.done > 0), steps + alive,
+               jnp.where(alive, jnp.maximum(x_max, x), x_max), end)
+      return carry, state.pipeline_state.data.qpos[0]
+
+    init = (state, jnp.ones(episodes, bool), jnp.zeros(episodes, jnp.int32), start_x, outcome(state))
+    (state, alive, steps, x_max, end), qpos0 = jax.lax.scan(body, init,
+                                                             jax.random.split(k_act, horizon))
+    success, fell = end["success"], end["fell"]
     distance = jnp.clip((x_max - start_x) / (goal_x - start_x), 0.0, 1.0)
-    x_end = state.pipeline_state.data.qpos[:, 0]
-    speed = (x_end - start_x) / jnp.maximum(steps, 1) / env.dt
+    speed = (end["x"] - start_x) / jnp.maximum(steps, 1) / env.dt
     return (success, distance, fell, steps, speed, terrain.artifact_start[:, 0], qpos0,
-            terrain.heights[0]), \
-        {k: state.info[k] for k in (info or {})}
+            terrain.heights[0]), end["info"]
 
   def run_with(params, key):
     episodes_out, final_info = go(params, key)

@@ -149,6 +149,35 @@ def test_batched_depth_wrapper_matches_inline_render():
   assert not np.array_equal(np.asarray(state.obs["pixels/depth"]), first)
 
 
+
+def test_an_ended_episode_does_not_stop_the_other_envs_depth_refresh():
+  # evaluate.make_run ends each env's episode at its first done. Env 0 tipped over at the first step
+  # must not stop the batch's 20 Hz depth clock, which BatchedDepthWrapper reads from env 0.
+  from mjx_setup import evaluate
+  env = E.make(terrain="gaps", depth="external")
+  pitched = jnp.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])   # 90 degrees nose down
+
+  def act(tip, state, key):
+    sim = state.pipeline_state
+    start = sim.physics_steps == 0
+    quat = jnp.where((tip & start)[:, None], pitched, sim.data.qpos[:, 3:7])
+    state = state.replace(pipeline_state=sim.replace(
+        data=sim.data.replace(qpos=sim.data.qpos.at[:, 3:7].set(quat))))
+    depth_sum = jnp.sum(state.obs["pixels/depth"], axis=(1, 2, 3))
+    state.info.update(depth_sum=depth_sum,
+                      first_depth_sum=jnp.where(start, depth_sum, state.info["first_depth_sum"]))
+    return jnp.zeros((2, 12)), state
+
+  run = evaluate.make_run(env, act, episodes=2, horizon=12,
+                          info={"depth_sum": jnp.zeros(2), "first_depth_sum": jnp.zeros(2)})
+  key = jax.random.PRNGKey(5)
+  untouched, seen_untouched = run(jnp.array([False, False]), key)
+  tipped, seen_tipped = run(jnp.array([True, False]), key)
+  assert tipped.fell[0] and tipped.steps[0] == 1 and untouched.steps[0] > 1
+  assert seen_untouched["depth_sum"][1] != seen_untouched["first_depth_sum"][1]   # it refreshed
+  assert tipped.steps[1] == untouched.steps[1]
+  assert seen_tipped["depth_sum"][1] == seen_untouched["depth_sum"][1]
+
 def test_sequence_env_resets_before_the_first_artifact():
   env = E.make(terrain="sequence", depth="off")
   state = jax.jit(env.reset)(jax.random.PRNGKey(5))
