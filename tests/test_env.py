@@ -149,7 +149,6 @@ def test_batched_depth_wrapper_matches_inline_render():
   assert not np.array_equal(np.asarray(state.obs["pixels/depth"]), first)
 
 
-
 def test_an_ended_episode_does_not_stop_the_other_envs_depth_refresh():
   # evaluate.make_run ends each env's episode at its first done. Env 0 tipped over at the first step
   # must not stop the batch's 20 Hz depth clock, which BatchedDepthWrapper reads from env 0.
@@ -177,6 +176,7 @@ def test_an_ended_episode_does_not_stop_the_other_envs_depth_refresh():
   assert seen_untouched["depth_sum"][1] != seen_untouched["first_depth_sum"][1]   # it refreshed
   assert tipped.steps[1] == untouched.steps[1]
   assert seen_tipped["depth_sum"][1] == seen_untouched["depth_sum"][1]
+
 
 def test_sequence_env_resets_before_the_first_artifact():
   env = E.make(terrain="sequence", depth="off")
