@@ -86,11 +86,11 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
       # An env whose episode ended runs on, its outcome kept from its end. Freezing its whole state
       # instead froze the batch's depth clock with it (BatchedDepthWrapper reads env 0's), and the
       # other envs' depth images stopped refreshing once env 0's episode was over.
+      now = outcome(state)
       end = jax.tree.map(lambda new, old: jnp.where(alive.reshape((-1,) + (1,) * (new.ndim - 1)),
-                                                    new, old), outcome(state), end)
-      x = state.pipeline_state.data.qpos[:, 0]
+                                                    new, old), now, end)
       carry = (state, alive & ~(state.done > 0), steps + alive,
-               jnp.where(alive, jnp.maximum(x_max, x), x_max), end)
+               jnp.where(alive, jnp.maximum(x_max, now["x"]), x_max), end)
       return carry, state.pipeline_state.data.qpos[0]
 
     init = (state, jnp.ones(episodes, bool), jnp.zeros(episodes, jnp.int32), start_x, outcome(state))
