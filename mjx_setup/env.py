@@ -309,9 +309,14 @@ class BipedEnv(Env):
                              sim.terrain.heights, self.grid, self.idx)
 
   def fell(self, vec):
-    """The fall test on a 51-d state: base too low above the terrain, or tilted too far."""
+    """The fall test on a 51-d state: base too low above the terrain while a foot is on it, or
+    tilted too far.
+
+    The height test needs a foot down: in the air above the 0.5 m block, a jump's base is less than
+    min_height above the block's top (feet tucked, base ~1 m up) without anything having fallen."""
     s = robot_state.SLICES
-    return ((vec[s["height"]] < self.config.min_height)
+    on_ground = jnp.any(vec[s["contacts"]] > 0)
+    return ((on_ground & (vec[s["height"]] < self.config.min_height))
             | (jnp.abs(vec[s["pitch"]]) > self.config.max_tilt)
             | (jnp.abs(vec[s["roll"]]) > self.config.max_tilt))
 

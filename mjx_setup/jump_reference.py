@@ -30,6 +30,7 @@ KEY_HIP = (0.0, -0.6, 0.1, -1.4, -1.4, -0.5, -0.4, 0.0)
 KEY_KNEE = (0.15, 1.2, 0.05, 2.1, 2.1, 0.7, 0.8, 0.15)
 KEY_BASE_HEIGHT = (0.98, 0.78, 1.02, 1.3, 1.3, 1.05, 0.85, 0.98)
 KEY_BASE_SPEED = (0.0, 0.5, 1.8, 1.8, 1.8, 1.5, 0.5, 0.0)
+KEY_ANKLE = (0.0,) * len(KEY_TIMES)   # ankle_y beyond keeping the sole parallel (< 0: toes down)
 
 
 def default_params() -> ml_collections.ConfigDict:
@@ -40,17 +41,29 @@ def default_params() -> ml_collections.ConfigDict:
   ))
 
 
+def _keyframe_time(phase, params):
+  # The phase runs over duration * time_scale s of real time (advance) and over the keyframes'
+  # duration s of keyframe time.
+  return jnp.clip(phase, 0.0, 1.0) * params.duration
+
+
 def _interp(phase, values, params):
-  t = jnp.clip(phase, 0.0, 1.0) * params.duration / params.time_scale
-  return jnp.interp(t, jnp.asarray(KEY_TIMES), jnp.asarray(values))
+  return jnp.interp(_keyframe_time(phase, params), jnp.asarray(KEY_TIMES), jnp.asarray(values))
+
+
+def joints_at(t, times, hip, knee, ankle):
+  """(12,) joint angles at keyframe time `t` (s) through keyframe arrays (jump_design.py varies
+  them), in robot.JOINTS order; the ankle keeps the sole parallel to the torso plus `ankle`."""
+  hip, knee, ankle = (jnp.interp(t, times, v) for v in (hip, knee, ankle))
+  zero = jnp.zeros_like(hip)
+  leg = jnp.stack([zero, hip, zero, knee, zero, ankle - (hip + knee)])   # hip_x hip_y hip_z knee ankle_x ankle_y
+  return jnp.concatenate([leg, leg])
 
 
 def joint_targets(phase, params):
   """(12,) reference joint angles at jump phase `phase` in [0, 1], in robot.JOINTS order."""
-  hip, knee = _interp(phase, KEY_HIP, params), _interp(phase, KEY_KNEE, params)
-  zero = jnp.zeros_like(hip)
-  leg = jnp.stack([zero, hip, zero, knee, zero, -(hip + knee)])   # hip_x hip_y hip_z knee ankle_x ankle_y
-  return jnp.concatenate([leg, leg])
+  return joints_at(_keyframe_time(phase, params),
+                   *(jnp.asarray(k) for k in (KEY_TIMES, KEY_HIP, KEY_KNEE, KEY_ANKLE)))
 
 
 def advance(phase, dt, params, swing_flipped=None, new_swing=None):

@@ -24,17 +24,27 @@ def test_jump_motion_passes_its_keyframes_with_both_legs_together():
   assert reference.motion(JUMP) is jump_reference
   assert reference.motion(reference.default_params()) is reference
   hip, knee, ankle = (robot.JOINTS.index(f"right_{j}") for j in ("hip_y", "knee", "ankle_y"))
-  for t, h, k, z, v in zip(jump_reference.KEY_TIMES, jump_reference.KEY_HIP, jump_reference.KEY_KNEE,
-                           jump_reference.KEY_BASE_HEIGHT, jump_reference.KEY_BASE_SPEED):
+  for t, h, k, a, z, v in zip(jump_reference.KEY_TIMES, jump_reference.KEY_HIP,
+                              jump_reference.KEY_KNEE, jump_reference.KEY_ANKLE,
+                              jump_reference.KEY_BASE_HEIGHT, jump_reference.KEY_BASE_SPEED):
     q = np.asarray(jump_reference.joint_targets(jnp.asarray(t / JUMP.duration), JUMP))
     np.testing.assert_allclose(q[:6], q[6:])                        # a two-footed jump
     assert q[hip] == pytest.approx(h, abs=1e-5) and q[knee] == pytest.approx(k, abs=1e-5)
-    assert q[ankle] == pytest.approx(-(h + k), abs=1e-5)                # ankle_y: sole parallel
+    assert q[ankle] == pytest.approx(a - (h + k), abs=1e-5)   # ankle_y: sole parallel, + offset
     height, speed = jump_reference.base_targets(jnp.asarray(t / JUMP.duration), JUMP)
     assert float(height) == pytest.approx(z, abs=1e-5) and float(speed) == pytest.approx(v, abs=1e-5)
   # The clock runs from the take-over and stops at 1 (standing), ignoring the swing flags.
   assert float(jump_reference.advance(0.99, 0.1, JUMP, True, jnp.array([1.0, 0.0]))) == 1.0
   assert float(jump_reference.advance(0.0, 0.16, JUMP)) == pytest.approx(0.1)
+  # time_scale slows the clock, not the keyframes: a jump twice as slow passes the same poses.
+  slow = jump_reference.default_params()
+  slow.time_scale = 2.0
+  assert float(jump_reference.advance(0.0, 0.16, slow)) == pytest.approx(0.05)
+  for phase in (0.3, 0.5, 1.0):
+    np.testing.assert_allclose(jump_reference.joint_targets(jnp.asarray(phase), slow),
+                               jump_reference.joint_targets(jnp.asarray(phase), JUMP))
+    np.testing.assert_allclose(jump_reference.base_targets(jnp.asarray(phase), slow),
+                               jump_reference.base_targets(jnp.asarray(phase), JUMP))
   with pytest.raises(ValueError, match="'hop'"):
     reference.motion(ml_collections.ConfigDict(dict(motion="hop")))
 
