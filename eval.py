@@ -43,6 +43,10 @@ def parse_args(argv=None):
                       "No Setup Policy)")
   p.add_argument("--seed", type=int, default=123, help="PRNG seed of the starts and terrains")
   p.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
+  p.add_argument("--assist", type=float, default=0.0,
+                 help="walk, target: run under the guided assistance at this fixed level in [0, 1] "
+                      "(the training config's forces, assist.py), a diagnostic of how much help the "
+                      "policy still needs; the judged result is at 0 (default). Recorded separately")
   p.add_argument("--gif", type=pathlib.Path, default=None,
                  help="also write an animated GIF of the first episode here (needs OpenGL: OSMesa/EGL)")
   p.add_argument("--record", action="store_true",
@@ -83,6 +87,11 @@ def main(argv=None):
     raise ValueError("--target-checkpoint, --sampled-roles and --out go with single")
   if args.value_check and args.walk_checkpoint is None:
     raise ValueError("--value-check needs --walk-checkpoint (the walk policy's states)")
+  if not 0.0 <= args.assist <= 1.0:
+    raise ValueError(f"--assist must be in [0, 1], got {args.assist}")
+  if args.assist and args.walk_checkpoint is not None:
+    raise ValueError("--assist applies to the policy alone, not to the No Setup row "
+                     "(--walk-checkpoint)")
   if args.kind == "walk" and args.walk_checkpoint is not None:
     raise ValueError("--walk-checkpoint goes with target (the No Setup Policy row), not walk")
   checkpoint = args.checkpoint or pathlib.Path("runs") / (
@@ -94,7 +103,9 @@ def main(argv=None):
                      f"not a {args.kind} policy{' for ' + repr(args.terrain) if args.terrain else ''}")
   env = env_lib.BipedEnv(training.eval_env_config(cfg.env))   # full terrain, no curriculum
   horizon = args.horizon or int(cfg.ppo.episode_length)
-  episodes = evaluate.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon)
+  assist = {"assist": jax.numpy.full((args.episodes,), args.assist)} if args.assist else None
+  episodes = evaluate.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon,
+                              assist)
   result = episodes.summary()
   if args.gif:
     from mjx_setup import render
@@ -117,8 +128,13 @@ def main(argv=None):
                                                 jax.random.PRNGKey(args.seed + 1), args.episodes)
       print(f"value check: {result['value_check']}")
   result.update(actions="sampled" if args.stochastic else "mean")
-  cli.report(f"{args.kind} on {cfg.env.terrain} ({result['actions']} actions)", result, checkpoint,
-             "evaluation_stochastic" if args.stochastic else "evaluation", args.record, args.json)
+  record_as = "evaluation_stochastic" if args.stochastic else "evaluation"
+  title = f"{args.kind} on {cfg.env.terrain} ({result['actions']} actions)"
+  if args.assist:
+    result.update(assist=args.assist)
+    record_as += f"_assist{args.assist:g}"
+    title += f" under assistance {args.assist:g}"
+  cli.report(title, result, checkpoint, record_as, args.record, args.json)
   return 0
 
 
@@ -127,8 +143,8 @@ def single(args):
   import jax
   import numpy as np
   from mjx_setup import checkpoints, controller, results, setup_ppo, system
-  if args.stochastic or args.value_check:
-    raise ValueError("--stochastic and --value-check do not apply to single")
+  if args.stochastic or args.value_check or args.assist:
+    raise ValueError("--stochastic, --value-check and --assist do not apply to single")
   checkpoint = args.checkpoint or pathlib.Path("runs") / f"setup_{args.terrain}" / "latest"
   manifest = checkpoints.read_manifest(checkpoint)
   cfg = manifest.get("config", {})

@@ -40,12 +40,13 @@ def start_keys(key: jax.Array, episodes: int) -> jax.Array:
 
 
 def rollout(env: env_lib.BipedEnv, policy: Callable, key: jax.Array, episodes: int,
-            horizon: int) -> Episodes:
+            horizon: int, info: Optional[dict] = None) -> Episodes:
   """Runs `episodes` envs for up to `horizon` policy steps; `policy(obs, key) -> action` (batched).
 
   Each env's episode ends at its first done (fall or goal); its outcome is the one at that step.
+  `info` is added to the reset state's info (e.g. a guided-assistance level per env, "assist").
   """
-  return run(env, lambda state, k: (policy(state.obs, k), state), key, episodes, horizon)[0]
+  return run(env, lambda state, k: (policy(state.obs, k), state), key, episodes, horizon, info)[0]
 
 
 def run(env: env_lib.BipedEnv, act: Callable, key: jax.Array, episodes: int, horizon: int,

@@ -178,3 +178,19 @@ def test_assisted_expert_jump_clears_the_full_block_and_the_curriculum_raises_it
   np.testing.assert_allclose(np.asarray(state.info["difficulty"]), 1.0, atol=1e-6)
   restored = state.info["first_pipeline_state"].terrain
   np.testing.assert_allclose(np.asarray(restored.heights.max(axis=(1, 2))), 0.5, atol=1e-6)
+
+
+def test_jump_design_search_vector_and_cma_es():
+  """The keyframe search (jump_design.py): its vector round-trips jump_reference's keyframes, and
+  its CMA-ES finds the top of a shifted, scaled quadratic."""
+  from mjx_setup import jump_design
+  times, hip, knee, ankle = jump_design.keyframes(jump_design.initial_vector())
+  for got, want in ((times, jump_reference.KEY_TIMES), (hip, jump_reference.KEY_HIP),
+                    (knee, jump_reference.KEY_KNEE), (ankle, jump_reference.KEY_ANKLE)):
+    np.testing.assert_allclose(got, want, atol=1e-9)
+  top = np.array([0.5, -1.0, 2.0, 0.0, 1.5])
+  es = jump_design.CMAES(np.zeros(5), 0.5, popsize=12, seed=0)
+  for _ in range(120):
+    x = es.ask()
+    es.tell(-np.sum(((x - top) * np.array([1.0, 2.0, 4.0, 1.0, 0.5])) ** 2, axis=1))
+  np.testing.assert_allclose(es.mean, top, atol=1e-3)

@@ -171,6 +171,7 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
     (["train.py", "target"], "target needs --terrain"),
     (["eval.py", "target", "--terrain", "jump", "--value-check"], "--value-check needs --walk-checkpoint"),
     (["eval.py", "walk", "--checkpoint", "no/such/dir"], "no checkpoint at no/such/dir"),
+    (["eval.py", "target", "--terrain", "jump", "--assist", "1.5"], "--assist must be in [0, 1], got 1.5"),
     (["-m", "mjx_setup.export", "--checkpoint", "no/such/dir", "--out", "/tmp/x"],
      "no checkpoint at no/such/dir"),
     (["-m", "mjx_setup.replay", "--policy", "no/such.npz"], "exported policy not found: no/such.npz"),
