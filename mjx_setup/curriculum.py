@@ -9,7 +9,9 @@ by the stage the env is in:
                              `assist.failure_step` after a failure, until it reaches 0 (without
                              a stage 3 it goes on there);
   stage 3, no assistance:    push level up `push_step` after a success, down `push_back` after a
-                             failure. A push is a horizontal force of push level x `max_push` N on
+                             failure; a failure with no push left goes back to stage 2 (the
+                             assistance up `assist.failure_step`). A push is a horizontal force of
+                             push level x `max_push` N on
                              the base, in a random direction, for `push_duration` s, starting at
                              random (on average every `push_interval` s).
 A timeout counts as a failure. A stage with a zero step is skipped (the walk policy has only stage
@@ -62,8 +64,12 @@ def active(env_config) -> bool:
 def next_levels(difficulty, assist, push, done, success, curriculum, assist_params):
   """Per env (difficulty, assist, push) after a step; only envs whose episode ended (`done`) move."""
   stage1 = (difficulty < FULL) & (curriculum.difficulty_step > 0)
-  # Without a push stage, stage 2 goes on at level 0 (a failure brings some assistance back).
-  stage2 = ~stage1 & ((assist > 0) | (curriculum.push_step <= 0))
+  # A failure at the bottom of stage 3 (no assistance, no push) steps back into stage 2: some
+  # assistance comes back. Without that, an env whose assistance reached 0 by one lucky success
+  # stayed unassisted for good however often it then fell (the jump run, 2026-12-15). Without a
+  # push stage, stage 2 goes on at level 0 the same way.
+  back_from_stage3 = (push <= 0) & ~success
+  stage2 = ~stage1 & ((assist > 0) | (curriculum.push_step <= 0) | back_from_stage3)
   stage3 = ~stage1 & ~stage2
   up = lambda step, back: jnp.where(success, step, -back)
   new_difficulty = jnp.clip(difficulty + up(curriculum.difficulty_step, curriculum.difficulty_back),

@@ -129,6 +129,11 @@ def test_curriculum_moves_one_level_per_finished_episode_by_stage():
   np.testing.assert_allclose(s, [1.0, 1.0, 0.6 - a.success_step, 0.6 + a.failure_step, 0.0, 0.0, 1.0],
                              atol=1e-6)
   np.testing.assert_allclose(p, [0.0, 0.0, 0.0, 0.0, 0.4, 0.25, 0.0], atol=1e-6)
+  # At the bottom of stage 3 (no assistance, no push) a success starts the pushes and a failure
+  # brings assistance back (stage 2).
+  d, s, p = _levels([1.0, 1.0], [0.0, 0.0], [0.0, 0.0], [True, True], [True, False], **stages)
+  np.testing.assert_allclose(s, [0.0, a.failure_step], atol=1e-6)
+  np.testing.assert_allclose(p, [0.1, 0.0], atol=1e-6)
   # The walk policy's curriculum (stage 2 only): at level 0 a failure brings assistance back.
   d, s, p = _levels([1.0, 1.0], [0.0, 0.0], [0.0, 0.0], [True, True], [True, False])
   np.testing.assert_allclose(s, [0.0, a.failure_step], atol=1e-6)
