@@ -11,9 +11,9 @@ by the stage the env is in:
   stage 3, no assistance:    push level up `push_step` after a success, down `push_back` after a
                              failure; a failure with no push left goes back to stage 2 (the
                              assistance up `assist.failure_step`). A push is a horizontal force of
-                             push level x `max_push` N on
-                             the base, in a random direction, for `push_duration` s, starting at
-                             random (on average every `push_interval` s).
+                             push level x `max_push` N on the base, in a random direction, for
+                             `push_duration` s, starting at random (on average every
+                             `push_interval` s).
 A timeout counts as a failure. A stage with a zero step is skipped (the walk policy has only stage
 2: flat ground has no difficulty, and it is not pushed).
 
