@@ -182,12 +182,12 @@ class BipedEnv(Env):
     qpos = qpos.at[3:7].set(jnp.stack([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]))
     data = self._data0.replace(qpos=qpos, qvel=jnp.zeros_like(self._data0.qvel))
     data = mjx.forward(self._model_for(terrain), data)
-    contacts = self._contacts(data)
+    contacts = self.foot_contacts(data)
     sim = SimState(data=data, terrain=terrain, contacts=contacts,
                    swing=jnp.array([1.0, 0.0]), start_x=x, physics_steps=jnp.zeros((), jnp.int32),
                    phase=jnp.zeros(()), settled=jnp.zeros((), jnp.int32),
                    succeeded=jnp.zeros((), bool))
-    vec = self._robot_state(sim, contacts)
+    vec = self.state_vector(sim, contacts)
     obs = {"state": vec, "pixels/depth": self._depth_or_blank(sim)}
     _, terms = self._reward(sim, vec, vec, jnp.zeros(self.action_size), x, jnp.array(False),
                             jnp.array(False))
@@ -204,7 +204,6 @@ class BipedEnv(Env):
     if tuple(action.shape) != (self.action_size,):
       raise ValueError(f"action has shape {tuple(action.shape)}, expected ({self.action_size},)")
     sim: SimState = state.pipeline_state
-    model = self._model_for(sim.terrain)
     # Guided curriculum: no assistance and no push unless a GuidedCurriculumWrapper set them.
     level = state.info.get("assist", jnp.zeros(()))
     push = state.info.get("push_force", jnp.zeros(3))
@@ -213,26 +212,15 @@ class BipedEnv(Env):
     # The gait's base height is above the terrain under the robot; the jump's above the start ground.
     ground_z = jnp.where(above_terrain,
                          sim.data.qpos[2] - state.obs["state"][robot_state.SLICES["height"]], 0.0)
-
-    def physics(data, _):
-      # Both the motor command (actuation.py) and the assistance are feedback at the physics rate.
-      q, qdot = data.qpos[self.idx.qpos_joints], data.qvel[self.idx.qvel_joints]
-      ctrl = actuation_lib.motor_command(action, ref_joints, q, qdot, self.config.actuation)
-      qfrc = level * assist_lib.forces(
-          data.qpos, data.qvel, data.qpos[2] - ground_z, ref_joints, ref_speed, ref_height,
-          self._gear, self.idx, self.config.assist)
-      qfrc = qfrc.at[0:3].add(push)
-      return mjx.step(model, data.replace(ctrl=ctrl, qfrc_applied=qfrc)), None
-
-    data, _ = jax.lax.scan(physics, sim.data, None, length=self.config.substeps)
+    data = self.simulate(sim, action, ref_joints, ref_height, ref_speed, ground_z, level, push,
+                         self.config.assist)
     ctrl = data.ctrl   # the last physics step's torques (the effort penalty's input)
-    data = data.replace(qfrc_applied=jnp.zeros_like(data.qfrc_applied))
-    contacts = self._contacts(data)
+    contacts = self.foot_contacts(data)
     swing = robot_state.update_swing(sim.swing, contacts, sim.contacts)
     phase = self._advance(sim.phase, jnp.any(swing != sim.swing), swing, role)
     new = sim.replace(data=data, contacts=contacts, swing=swing, phase=phase,
                       physics_steps=sim.physics_steps + self.config.substeps)
-    vec = self._robot_state(new, sim.contacts)
+    vec = self.state_vector(new, sim.contacts)
     fell = self.fell(vec)
     tau_theta = self.tau_theta(new) & ~fell
     # Counted, not required in a row: a sole sphere's contact flickers on landing (and under PPO's
@@ -297,14 +285,37 @@ class BipedEnv(Env):
       out = now if out is None else jnp.where(on, now, out)
     return out
 
+  def simulate(self, sim: SimState, action, ref_joints, ref_height, ref_speed, ground_z, level,
+               push, assist) -> mjx.Data:
+    """The physics of one control period: `substeps` MJX steps from `sim` under the motors'
+    command for `action` around `ref_joints` (actuation.py), the guided assistance at `level` with
+    gains `assist` toward the base height `ref_height` above `ground_z` and the forward speed
+    `ref_speed` (assist.py), and `push` (N, world frame) on the base. Returns the new data, with its
+    applied forces cleared. Both the command and the assistance are feedback at the physics rate."""
+    model = self._model_for(sim.terrain)
+
+    def physics(data, _):
+      q, qdot = data.qpos[self.idx.qpos_joints], data.qvel[self.idx.qvel_joints]
+      ctrl = actuation_lib.motor_command(action, ref_joints, q, qdot, self.config.actuation)
+      qfrc = level * assist_lib.forces(
+          data.qpos, data.qvel, data.qpos[2] - ground_z, ref_joints, ref_speed, ref_height,
+          self._gear, self.idx, assist)
+      qfrc = qfrc.at[0:3].add(push)
+      return mjx.step(model, data.replace(ctrl=ctrl, qfrc_applied=qfrc)), None
+
+    data, _ = jax.lax.scan(physics, sim.data, None, length=self.config.substeps)
+    return data.replace(qfrc_applied=jnp.zeros_like(data.qfrc_applied))
+
   def _model_for(self, terrain: terrain_lib.Terrain):
     return self.mjx_model.replace(hfield_data=terrain_lib.to_hfield_data(terrain.heights, self.grid))
 
-  def _contacts(self, data: mjx.Data):
+  def foot_contacts(self, data: mjx.Data):
+    """(8,) contact flags of the sole spheres (robot_state.contact_flags)."""
     c = data._impl.contact
     return robot_state.contact_flags(c.geom, c.dist, jnp.asarray(self.idx.contact_geoms))
 
-  def _robot_state(self, sim: SimState, prev_contacts):
+  def state_vector(self, sim: SimState, prev_contacts):
+    """The 51-d robot state (robot_state.build) of `sim`, with the previous step's contacts."""
     return robot_state.build(sim.data.qpos, sim.data.qvel, sim.contacts, prev_contacts, sim.swing,
                              sim.terrain.heights, self.grid, self.idx)
 

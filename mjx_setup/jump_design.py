@@ -80,22 +80,14 @@ def make_rollout(env: env_lib.BipedEnv, n_starts: int, assist_level: float = 0.0
     times, hip, knee, ankle = keyframes(vector)
     sim0 = state.pipeline_state
     ground = sim0.data.qpos[2] - state.obs["state"][robot_state.SLICES["height"]]
-    model = env._model_for(sim0.terrain)
 
     def control(carry, i):
       sim, fell_at, lift, reach, peak_tilt = carry
       ref = jump_reference.joints_at(i * env.dt, times, hip, knee, ankle)
-
-      def physics(data, _):
-        q, qdot = data.qpos[env.idx.qpos_joints], data.qvel[env.idx.qvel_joints]
-        ctrl = env_lib.actuation_lib.motor_command(zero_action, ref, q, qdot, env.config.actuation)
-        qfrc = assist_level * env_lib.assist_lib.forces(
-            data.qpos, data.qvel, data.qpos[2], ref, 0.0, 0.0, env._gear, env.idx, assist)
-        return env_lib.mjx.step(model, data.replace(ctrl=ctrl, qfrc_applied=qfrc)), None
-
-      data, _ = jax.lax.scan(physics, sim.data, None, length=env.config.substeps)
-      new = sim.replace(data=data, contacts=env._contacts(data))
-      fell = env.fell(env._robot_state(new, sim.contacts))
+      # tilt_assist has no height or speed forces: their targets (0) do not matter.
+      data = env.simulate(sim, zero_action, ref, 0.0, 0.0, 0.0, assist_level, jnp.zeros(3), assist)
+      new = sim.replace(data=data, contacts=env.foot_contacts(data))
+      fell = env.fell(env.state_vector(new, sim.contacts))
       fell_at = jnp.where((fell_at < 0) & fell, (i + 1) * env.dt, fell_at)
       up = fell_at < 0
       soles = data.geom_xpos[jnp.asarray(env.idx.contact_geoms)]
