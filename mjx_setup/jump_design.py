@@ -87,15 +87,16 @@ def make_rollout(env: env_lib.BipedEnv, n_starts: int, assist_level: float = 0.0
       # tilt_assist has no height or speed forces: their targets (0) do not matter.
       data = env.simulate(sim, zero_action, ref, 0.0, 0.0, 0.0, assist_level, jnp.zeros(3), assist)
       new = sim.replace(data=data, contacts=env.foot_contacts(data))
-      fell = env.fell(env.state_vector(new, sim.contacts))
+      vec = env.state_vector(new, sim.contacts)
+      fell = env.fell(vec)
       fell_at = jnp.where((fell_at < 0) & fell, (i + 1) * env.dt, fell_at)
       up = fell_at < 0
       soles = data.geom_xpos[jnp.asarray(env.idx.contact_geoms)]
       lift = jnp.where(up, jnp.maximum(lift, jnp.min(soles[:, 2]) - ground), lift)
       reach = jnp.where(up, jnp.maximum(reach, jnp.min(soles[:, 0]) - sim.terrain.artifact_end[0]),
                         reach)
-      roll, pitch, _ = robot_state.quat_to_euler(data.qpos[3:7])
-      peak_tilt = jnp.where(up, jnp.maximum(peak_tilt, jnp.abs(pitch) + jnp.abs(roll)), peak_tilt)
+      tilt = jnp.abs(vec[robot_state.SLICES["pitch"]]) + jnp.abs(vec[robot_state.SLICES["roll"]])
+      peak_tilt = jnp.where(up, jnp.maximum(peak_tilt, tilt), peak_tilt)
       return (new, fell_at, lift, reach, peak_tilt), (data.qpos[2] - ground, data.qvel[0])
 
     carry0 = (sim0, -jnp.ones(()), jnp.zeros(()), -10.0 * jnp.ones(()), jnp.zeros(()))
