@@ -48,7 +48,10 @@ def parse_args(argv=None):
                       "(the training config's forces, assist.py), a diagnostic of how much help the "
                       "policy still needs; the judged result is at 0 (default). Recorded separately")
   p.add_argument("--gif", type=pathlib.Path, default=None,
-                 help="also write an animated GIF of the first episode here (needs OpenGL: OSMesa/EGL)")
+                 help="also write an animated GIF of one episode here: the first that succeeded, "
+                      "else the first (single: of the Setup Policy row; needs OpenGL: OSMesa/EGL)")
+  p.add_argument("--strip", type=pathlib.Path, default=None,
+                 help="also write a picture sequence (PNG, 8 frames side by side) of that episode")
   p.add_argument("--record", action="store_true",
                  help="also store the results in the checkpoint's manifest.json (key 'evaluation', "
                       "or 'evaluation_stochastic' with --stochastic)")
@@ -71,7 +74,7 @@ def parse_args(argv=None):
 
 def main(argv=None):
   args = parse_args(argv)
-  if args.gif:   # before MuJoCo is imported: its offscreen renderer picks the GL backend then
+  if args.gif or args.strip:   # before MuJoCo is imported: its renderer picks the GL backend then
     import os
     os.environ.setdefault("MUJOCO_GL", "osmesa")
   import jax
@@ -107,10 +110,7 @@ def main(argv=None):
   episodes = evaluate.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon,
                               assist)
   result = episodes.summary()
-  if args.gif:
-    from mjx_setup import render
-    frames = render.episode_gif(env.grid, episodes.heights, episodes.trajectory, args.gif)
-    print(f"wrote {args.gif} ({frames} frames of episode 0)")
+  pictures(args, env.grid, episodes)
   result.update(checkpoint=str(checkpoint), env_steps=manifest.get("env_steps"),
                 terrain=cfg.env.terrain, seed=args.seed, horizon=horizon)
   if args.kind == "walk":
@@ -136,6 +136,21 @@ def main(argv=None):
     title += f" under assistance {args.assist:g}"
   cli.report(title, result, checkpoint, record_as, args.record, args.json)
   return 0
+
+
+def pictures(args, grid, episodes):
+  """--gif and --strip: the shown episode (evaluate.Episodes.shown) as a GIF and a picture sequence."""
+  if not (args.gif or args.strip):
+    return
+  from mjx_setup import render
+  which = (f"episode {episodes.shown} ("
+           f"{'succeeded' if episodes.success[episodes.shown] else 'no episode succeeded'})")
+  if args.gif:
+    frames = render.episode_gif(grid, episodes.heights, episodes.trajectory, args.gif)
+    print(f"wrote {args.gif} ({frames} frames of {which})")
+  if args.strip:
+    times = render.episode_strip(grid, episodes.heights, episodes.trajectory, args.strip)
+    print(f"wrote {args.strip} ({which} at t = {', '.join(f'{t:.2f}' for t in times)} s)")
 
 
 def single(args):
@@ -171,11 +186,7 @@ def single(args):
   paths = results.write_single(args.out or checkpoint.resolve().parent, args.terrain, rows, runs)
   print(paths["md"].read_text(), end="")
   print(f"wrote {', '.join(str(p) for p in paths.values())}")
-  if args.gif:
-    from mjx_setup import render
-    frames = render.episode_gif(env.grid, episodes["setup"].heights, episodes["setup"].trajectory,
-                                args.gif)
-    print(f"wrote {args.gif} ({frames} frames of the setup policy's episode 0)")
+  pictures(args, env.grid, episodes["setup"])
   report = {**rows, "checkpoint": str(checkpoint), "walk_checkpoint": str(walk),
             "target_checkpoint": str(target), "env_steps": manifest.get("env_steps"),
             "terrain": args.terrain, "seed": args.seed, "horizon": horizon,

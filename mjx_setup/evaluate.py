@@ -23,8 +23,9 @@ class Episodes(NamedTuple):
   steps: np.ndarray      # (N,) policy steps until done (or the horizon)
   speed: np.ndarray      # (N,) mean forward speed (m/s) while running
   artifact_x: np.ndarray  # (N,) x where each episode's artifact starts (switch places are relative)
-  trajectory: np.ndarray  # (steps of episode 0, nq): its qpos per policy step, for rendering
-  heights: np.ndarray     # (nrow, ncol): episode 0's terrain
+  trajectory: np.ndarray  # (steps of the shown episode, nq): its qpos per policy step, for rendering
+  heights: np.ndarray     # (nrow, ncol): the shown episode's terrain
+  shown: int = 0          # which episode `trajectory` is: the first that succeeded, else 0
 
   def summary(self) -> dict:
     return {"episodes": int(self.success.shape[0]),
@@ -92,20 +93,25 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
                                                     new, old), now, end)
       carry = (state, alive & ~(state.done > 0), steps + alive,
                jnp.where(alive, jnp.maximum(x_max, now["x"]), x_max), end)
-      return carry, state.pipeline_state.data.qpos[0]
+      return carry, state.pipeline_state.data.qpos
 
     init = (state, jnp.ones(episodes, bool), jnp.zeros(episodes, jnp.int32), start_x, outcome(state))
-    (state, alive, steps, x_max, end), qpos0 = jax.lax.scan(body, init,
-                                                             jax.random.split(k_act, horizon))
+    (state, alive, steps, x_max, end), qpos = jax.lax.scan(body, init,
+                                                            jax.random.split(k_act, horizon))
     success, fell = end["success"], end["fell"]
     distance = jnp.clip((x_max - start_x) / (goal_x - start_x), 0.0, 1.0)
     speed = (end["x"] - start_x) / jnp.maximum(steps, 1) / env.dt
-    return (success, distance, fell, steps, speed, terrain.artifact_start[:, 0], qpos0,
-            terrain.heights[0]), end["info"]
+    return (success, distance, fell, steps, speed, terrain.artifact_start[:, 0], qpos,
+            terrain.heights), end["info"]
 
   def run_with(params, key):
     episodes_out, final_info = go(params, key)
-    out = [np.asarray(a) for a in episodes_out]
-    out[6] = out[6][:max(int(out[3][0]), 1)]   # episode 0 until its end
-    return Episodes(*out), {k: np.asarray(v) for k, v in final_info.items()}
+    success, distance, fell, steps, speed, artifact_x, qpos, heights = (
+        np.asarray(a) for a in episodes_out)
+    # The episode to show (render): a success where there is one, since a picture of a policy's
+    # result should show what it does when it works; which one it is is kept in `shown`.
+    shown = int(np.argmax(success)) if success.any() else 0
+    return Episodes(success, distance, fell, steps, speed, artifact_x,
+                    trajectory=qpos[:max(int(steps[shown]), 1), shown], heights=heights[shown],
+                    shown=shown), {k: np.asarray(v) for k, v in final_info.items()}
   return run_with

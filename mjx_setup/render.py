@@ -54,25 +54,52 @@ def save_png(image, path):
   Image.fromarray(np.asarray(image)).save(path)
 
 
+def _frames(grid: terrain_lib.GridSpec, heights, qposes, lookat, camera, size):
+  """RGB frames of the robot at each qpos on `heights`; `lookat(qpos)` aims the camera."""
+  model = robot.load_model(grid)
+  robot.set_heights(model, np.asarray(heights), grid)
+  data = mujoco.MjData(model)
+  cam = mujoco.MjvCamera()
+  cam.distance, cam.azimuth, cam.elevation = camera
+  with mujoco.Renderer(model, height=size[0], width=size[1]) as renderer:
+    for qpos in qposes:
+      data.qpos[:] = qpos
+      mujoco.mj_forward(model, data)
+      cam.lookat[:] = lookat(qpos)
+      renderer.update_scene(data, cam)
+      yield renderer.render()
+
+
 def episode_gif(grid: terrain_lib.GridSpec, heights, trajectory, path, every: int = 3,
                 size=(320, 480), dt: float = 1.0 / 60.0):
   """An animated GIF of one episode (`trajectory`: qpos per policy step), camera following the base."""
   from PIL import Image
-  model = robot.load_model(grid)
-  robot.set_heights(model, np.asarray(heights), grid)
-  data = mujoco.MjData(model)
-  camera = mujoco.MjvCamera()
-  camera.distance, camera.azimuth, camera.elevation = 3.5, 60.0, -15.0
-  frames = []
-  with mujoco.Renderer(model, height=size[0], width=size[1]) as renderer:
-    for qpos in np.asarray(trajectory)[::every]:
-      data.qpos[:] = qpos
-      mujoco.mj_forward(model, data)
-      camera.lookat[:] = [qpos[0] + 0.3, qpos[1], qpos[2] - 0.4]
-      renderer.update_scene(data, camera)
-      frames.append(Image.fromarray(renderer.render()))
+  frames = [Image.fromarray(f) for f in _frames(
+      grid, heights, np.asarray(trajectory)[::every],
+      lambda q: [q[0] + 0.3, q[1], q[2] - 0.4], (3.5, 60.0, -15.0), size)]
   frames[0].save(path, save_all=True, append_images=frames[1:], duration=int(1000 * every * dt), loop=0)
   return len(frames)
+
+
+def episode_strip(grid: terrain_lib.GridSpec, heights, trajectory, path, count: int = 8,
+                  size=(320, 400), dt: float = 1.0 / 60.0):
+  """A picture sequence of one episode in one PNG: `count` frames evenly spaced in time, side by
+  side, from one fixed side-on camera (so the robot moves across the frames and the terrain stays
+  put), each labelled with its time. Returns the frame times (s)."""
+  from PIL import Image, ImageDraw
+  trajectory = np.asarray(trajectory)
+  steps = np.unique(np.linspace(0, len(trajectory) - 1, count).round().astype(int))
+  x_mid = 0.5 * (trajectory[:, 0].min() + trajectory[:, 0].max())
+  span = trajectory[:, 0].max() - trajectory[:, 0].min()
+  frames = _frames(grid, heights, trajectory[steps], lambda q: [x_mid, 0.0, 0.6],
+                   (max(3.0, 1.6 * span + 2.0), 70.0, -12.0), size)
+  strip = Image.new("RGB", (size[1] * len(steps), size[0]))
+  for i, (step, frame) in enumerate(zip(steps, frames)):
+    tile = Image.fromarray(frame)
+    ImageDraw.Draw(tile).text((8, 6), f"t = {step * dt:.2f} s", fill=(0, 0, 0))
+    strip.paste(tile, (i * size[1], 0))
+  strip.save(path)
+  return [float(step * dt) for step in steps]
 
 
 def render(terrain: str, out: pathlib.Path, seed: int = 0, difficulty: float = 1.0,

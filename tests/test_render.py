@@ -3,6 +3,8 @@ import numpy as np
 from PIL import Image
 
 from mjx_setup import render
+from mjx_setup import robot
+from mjx_setup import terrain as terrain_lib
 
 
 def test_render_writes_robot_terrain_and_depth_pngs(tmp_path):
@@ -13,3 +15,20 @@ def test_render_writes_robot_terrain_and_depth_pngs(tmp_path):
     assert image.std() > 10.0, name   # not a blank frame
   robot = np.asarray(Image.open(tmp_path / "sequence_robot.png"))
   assert robot.shape == (480, 640, 3)
+
+
+def test_episode_strip_puts_evenly_timed_frames_side_by_side(tmp_path):
+  grid = terrain_lib.grid_for("jump")
+  model = robot.load_model(grid)
+  heights = np.zeros((grid.nrow, grid.ncol), np.float32)
+  qpos = np.tile(model.qpos0, (31, 1))
+  qpos[:, 0] = np.linspace(-0.5, 0.5, 31)         # the robot moves along x across the frames
+  qpos[:, 2] = robot.STAND_HEIGHT
+  times = render.episode_strip(grid, heights, qpos, tmp_path / "strip.png", count=4,
+                               size=(120, 160), dt=0.1)
+  assert times == [0.0, 1.0, 2.0, 3.0]
+  strip = np.asarray(Image.open(tmp_path / "strip.png").convert("L"), np.float32)
+  assert strip.shape == (120, 4 * 160)
+  tiles = [strip[:, i * 160:(i + 1) * 160] for i in range(4)]
+  assert all(t.std() > 10.0 for t in tiles)            # none blank
+  assert not np.array_equal(tiles[0], tiles[-1])      # the robot moved between them

@@ -116,6 +116,13 @@ def test_eval_runs_the_checkpoint_in_one_batch(run):
   summary = episodes.summary()
   assert summary["episodes"] == 6 and 0.0 <= summary["distance"] <= 100.0
   assert episodes.steps.max() <= 30
+  # The rendered episode is the first success (else episode 0), and its trajectory is that
+  # episode's: it starts where that episode's reset put the robot.
+  shown = episodes.shown
+  assert shown == (int(np.argmax(episodes.success)) if episodes.success.any() else 0)
+  assert len(episodes.trajectory) == max(int(episodes.steps[shown]), 1)
+  starts = jax.jit(jax.vmap(env.reset))(evaluate.start_keys(jax.random.PRNGKey(0), 6))
+  assert abs(episodes.trajectory[0, 0] - float(starts.pipeline_state.start_x[shown])) < 0.05
   state = jax.jit(env.reset)(jax.random.PRNGKey(0))   # the trained policy acts on the obs dict
   action = policy(jax.tree.map(lambda a: a[None], state.obs), jax.random.PRNGKey(1))
   assert action.shape == (1, 12) and np.all(np.abs(np.asarray(action)) <= 1.0)
