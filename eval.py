@@ -110,6 +110,9 @@ def main(argv=None):
   episodes = evaluate.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon,
                               assist)
   result = episodes.summary()
+  if args.kind == "target":
+    result["failed_where"] = episodes.failed_where()
+    print(f"failed runs, by where the base ended: {where(result['failed_where'], args.terrain)}")
   pictures(args, env.grid, episodes)
   result.update(checkpoint=str(checkpoint), env_steps=manifest.get("env_steps"),
                 terrain=cfg.env.terrain, seed=args.seed, horizon=horizon)
@@ -122,7 +125,8 @@ def main(argv=None):
                                         args.episodes, int(args.horizon or 1200))
     result["no_setup"] = system.switch_summary(no_setup, switches)
     print(f"no setup policy on {cfg.env.terrain}: Success {result['no_setup']['success']:.1f}%  "
-          f"Distance {result['no_setup']['distance']:.1f}%  (paper: 1.5% / 51.3%)")
+          f"Distance {result['no_setup']['distance']:.1f}%  (paper: 1.5% / 51.3%); failed runs: "
+          f"{where(result['no_setup']['failed_where'], args.terrain)}")
     if args.value_check:
       result["value_check"] = value_check.check(args.walk_checkpoint, checkpoint,
                                                 jax.random.PRNGKey(args.seed + 1), args.episodes)
@@ -136,6 +140,12 @@ def main(argv=None):
     title += f" under assistance {args.assist:g}"
   cli.report(title, result, checkpoint, record_as, args.record, args.json)
   return 0
+
+
+def where(failed: dict, terrain: str) -> str:
+  """Episodes.failed_where as words."""
+  return (f"{failed['before']:.1f}% before the {terrain} artifact, {failed['over']:.1f}% over it, "
+          f"{failed['past']:.1f}% past its end")
 
 
 def pictures(args, grid, episodes):

@@ -23,6 +23,8 @@ class Episodes(NamedTuple):
   steps: np.ndarray      # (N,) policy steps until done (or the horizon)
   speed: np.ndarray      # (N,) mean forward speed (m/s) while running
   artifact_x: np.ndarray  # (N,) x where each episode's artifact starts (switch places are relative)
+  artifact_end_x: np.ndarray  # (N,) x where it ends
+  end_x: np.ndarray       # (N,) the base's x at each episode's end
   trajectory: np.ndarray  # (steps of the shown episode, nq): its qpos per policy step, for rendering
   heights: np.ndarray     # (nrow, ncol): the shown episode's terrain
   shown: int = 0          # which episode `trajectory` is: the first that succeeded, else 0
@@ -33,6 +35,13 @@ class Episodes(NamedTuple):
             "distance": round(100.0 * float(self.distance.mean()), 1),
             "fell": round(100.0 * float(self.fell.mean()), 1),
             "mean_speed": round(float(self.speed.mean()), 3)}
+
+  def failed_where(self) -> dict:
+    """% of all episodes that failed with the base before the artifact, over it, or past its end."""
+    failed = ~self.success
+    before, past = self.end_x < self.artifact_x, self.end_x >= self.artifact_end_x
+    share = lambda mask: round(100.0 * float((failed & mask).mean()), 1)
+    return {"before": share(before), "over": share(~before & ~past), "past": share(past)}
 
 
 def start_keys(key: jax.Array, episodes: int) -> jax.Array:
@@ -101,17 +110,16 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
     success, fell = end["success"], end["fell"]
     distance = jnp.clip((x_max - start_x) / (goal_x - start_x), 0.0, 1.0)
     speed = (end["x"] - start_x) / jnp.maximum(steps, 1) / env.dt
-    return (success, distance, fell, steps, speed, terrain.artifact_start[:, 0], qpos,
-            terrain.heights), end["info"]
+    outcomes = dict(success=success, distance=distance, fell=fell, steps=steps, speed=speed,
+                    artifact_x=terrain.artifact_start[:, 0], artifact_end_x=terrain.artifact_end[:, 0],
+                    end_x=end["x"])
+    return outcomes, qpos, terrain.heights, end["info"]
 
   def run_with(params, key):
-    episodes_out, final_info = go(params, key)
-    success, distance, fell, steps, speed, artifact_x, qpos, heights = (
-        np.asarray(a) for a in episodes_out)
+    outcomes, qpos, heights, final_info = jax.tree.map(np.asarray, go(params, key))
     # The episode to show (render): a success where there is one, since a picture of a policy's
     # result should show what it does when it works; which one it is is kept in `shown`.
-    shown = int(np.argmax(success)) if success.any() else 0
-    return Episodes(success, distance, fell, steps, speed, artifact_x,
-                    trajectory=qpos[:max(int(steps[shown]), 1), shown], heights=heights[shown],
-                    shown=shown), {k: np.asarray(v) for k, v in final_info.items()}
+    shown = int(np.argmax(outcomes["success"])) if outcomes["success"].any() else 0
+    trajectory = qpos[:max(int(outcomes["steps"][shown]), 1), shown]
+    return Episodes(**outcomes, trajectory=trajectory, heights=heights[shown], shown=shown), final_info
   return run_with

@@ -174,9 +174,10 @@ def rollout(env: env_lib.BipedEnv, setup: Setup, key, episodes: int, horizon: in
 
 
 def switch_summary(result: evaluate.Episodes, switches: dict) -> dict:
-  """A system rollout's summary with how often and where (m before the artifact) it switched, and
-  how often the target handed back to walk."""
+  """A system rollout's summary with where its failed runs ended, how often and where (m before the
+  artifact) it switched, and how often the target handed back to walk."""
   switched = np.isfinite(switches["switch_x"])
-  return {**result.summary(), "switched": round(100.0 * float(switched.mean()), 1),
+  return {**result.summary(), "failed_where": result.failed_where(),
+          "switched": round(100.0 * float(switched.mean()), 1),
           "mean_switch_x": round(float(np.nanmean(switches["switch_x"])), 3) if switched.any() else None,
           "returned_to_walk": round(100.0 * float(switches["returned"].mean()), 1)}

@@ -116,6 +116,7 @@ def test_eval_runs_the_checkpoint_in_one_batch(run):
   summary = episodes.summary()
   assert summary["episodes"] == 6 and 0.0 <= summary["distance"] <= 100.0
   assert episodes.steps.max() <= 30
+  assert sum(episodes.failed_where().values()) == pytest.approx(100.0 - summary["success"], abs=0.2)
   # The rendered episode is the first success (else episode 0), and its trajectory is that
   # episode's: it starts where that episode's reset put the robot.
   shown = episodes.shown
@@ -129,6 +130,17 @@ def test_eval_runs_the_checkpoint_in_one_batch(run):
   import eval as eval_cli
   with pytest.raises(ValueError, match="holds a target policy for terrain 'jump', not a walk policy"):
     eval_cli.main(["walk", "--checkpoint", str(out / "latest")])
+
+
+def test_failed_runs_are_placed_by_where_the_base_ended():
+  n = 4
+  episodes = evaluate.Episodes(
+      success=np.array([True, False, False, False]), distance=np.ones(n), fell=np.ones(n, bool),
+      steps=np.ones(n, int), speed=np.ones(n), artifact_x=np.full(n, 1.0),
+      artifact_end_x=np.full(n, 1.3), end_x=np.array([5.0, 0.5, 1.1, 2.0]),
+      trajectory=np.zeros((1, 19)), heights=np.zeros((2, 2)))
+  # the success (ended at 5 m) is in none of them; one failure each before, over and past
+  assert episodes.failed_where() == {"before": 25.0, "over": 25.0, "past": 25.0}
 
 
 def test_missing_corrupt_and_mismatched_checkpoints_are_named(run, tmp_path):
