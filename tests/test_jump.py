@@ -77,7 +77,9 @@ def test_jump_reward_terms():
   assert float(terms["landed"]) == 0.0
   assert float(total) == pytest.approx(sum(float(v) for v in terms.values()))
   _, low = _jump_reward(z=0.5)            # stayed on the ground through the flight
-  assert float(low["base_height"]) < 0.01 * p.base_height
+  assert float(low["base_height"]) < 0.05 * p.base_height
+  _, short = _jump_reward(z=float(jump_reference.base_targets(jnp.asarray(0.5), JUMP)[0]) - 0.27)
+  assert float(short["base_height"]) > 0.3 * p.base_height   # still pays for a higher flight
   _, landed = _jump_reward(tau_theta=True)
   assert float(landed["landed"]) == p.landed
   _, fell = _jump_reward(fell=True)
