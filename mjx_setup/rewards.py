@@ -114,7 +114,7 @@ def jump_params() -> ml_collections.ConfigDict:
       base_height=0.6,     # exp(-((z - z_ref) / height_tol)^2): crouch, take off, fly as the expert
       height_tol=0.3,      #   m; the flight's height is what carries the feet over the block. 0.15
                            #   until 2026-12-15 (32M steps): the policy flew ~0.27 m under the
-                           #   expert's 1.3 m, where that term was flat (2% of its weight) and
+                           #   expert's 1.3 m, where that term was flat (4% of its weight) and
                            #   only the assistance's height force paid for a higher jump
       velocity=0.4,        # exp(-((vx - v_ref) / velocity_tol)^2): the expert's run-up and flight speed
       velocity_tol=0.5,    #   m/s
