@@ -84,8 +84,8 @@ def episode_gif(grid: terrain_lib.GridSpec, heights, trajectory, path, every: in
 def episode_strip(grid: terrain_lib.GridSpec, heights, trajectory, path, count: int = 8,
                   size=(320, 400), dt: float = 1.0 / 60.0):
   """A picture sequence of one episode in one PNG: `count` frames evenly spaced in time, side by
-  side, from one fixed side-on camera (so the robot moves across the frames and the terrain stays
-  put), each labelled with its time. Returns the frame times (s)."""
+  side, from one fixed camera, front-left of the path (so the robot moves across the frames and the
+  terrain stays put), each labelled with its time. Returns the frame times (s)."""
   from PIL import Image, ImageDraw
   trajectory = np.asarray(trajectory)
   steps = np.unique(np.linspace(0, len(trajectory) - 1, count).round().astype(int))
