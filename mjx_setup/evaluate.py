@@ -113,13 +113,14 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
     outcomes = dict(success=success, distance=distance, fell=fell, steps=steps, speed=speed,
                     artifact_x=terrain.artifact_start[:, 0], artifact_end_x=terrain.artifact_end[:, 0],
                     end_x=end["x"])
-    return outcomes, qpos, terrain.heights, end["info"]
+    # The episode to show (render): the first success (argmax of all-False is 0), since a picture
+    # of a policy's result should show what it does when it works. Only its qpos leaves the jit.
+    shown = jnp.argmax(success)
+    return outcomes, shown, qpos[:, shown], terrain.heights[shown], end["info"]
 
   def run_with(params, key):
-    outcomes, qpos, heights, final_info = jax.tree.map(np.asarray, go(params, key))
-    # The episode to show (render): a success where there is one, since a picture of a policy's
-    # result should show what it does when it works; which one it is is kept in `shown`.
-    shown = int(np.argmax(outcomes["success"])) if outcomes["success"].any() else 0
-    trajectory = qpos[:max(int(outcomes["steps"][shown]), 1), shown]
-    return Episodes(**outcomes, trajectory=trajectory, heights=heights[shown], shown=shown), final_info
+    outcomes, shown, qpos, heights, final_info = jax.tree.map(np.asarray, go(params, key))
+    shown = int(shown)
+    trajectory = qpos[:max(int(outcomes["steps"][shown]), 1)]
+    return Episodes(**outcomes, trajectory=trajectory, heights=heights, shown=shown), final_info
   return run_with

@@ -13,8 +13,8 @@ def test_render_writes_robot_terrain_and_depth_pngs(tmp_path):
   for name in ("overview", "robot", "depth"):
     image = np.asarray(Image.open(tmp_path / f"sequence_{name}.png").convert("L"), np.float32)
     assert image.std() > 10.0, name   # not a blank frame
-  robot = np.asarray(Image.open(tmp_path / "sequence_robot.png"))
-  assert robot.shape == (480, 640, 3)
+  closeup = np.asarray(Image.open(tmp_path / "sequence_robot.png"))
+  assert closeup.shape == (480, 640, 3)
 
 
 def test_episode_strip_puts_evenly_timed_frames_side_by_side(tmp_path):
