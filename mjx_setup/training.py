@@ -107,7 +107,7 @@ def run_config(kind: str = "walk", terrain: Optional[str] = None) -> ml_collecti
     env.curriculum.difficulty = 0.2
     env.curriculum.difficulty_step = 0.1
     env.curriculum.push_step = 0.1
-    ppo_cfg.num_timesteps = 80_000_000   # the shipped run is at 64.1M, 89% unassisted
+    ppo_cfg.num_timesteps = 80_000_000   # the jump run neared 90% unassisted at ~64M (README)
     ppo_cfg.episode_length = 180      # 3 s: the 1.6 s jump, 0.5 s settled and some slack
     ppo_cfg.num_eval_envs = 64
     ppo_cfg.num_evals = 60            # an eval is 64 x 180 steps: cheap; checkpoints follow evals
