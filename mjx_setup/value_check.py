@@ -1,8 +1,7 @@
 """Is the target policy's value function accurate on its own states, and not on the walk policy's?
 
 The setup policy's AWTV reward weights the target's value by how well the value function predicts
-the target's reward at a state: with the TD error A_hat = r_t + gamma V(s_t+1) - V(s_t) (0 after a
-terminal step), the weight is 1 - min(alpha A_hat^2, 1), alpha = 0.15 (the paper). Its premise is
+the target's reward at a state: with the TD error A_hat = r_t + gamma V(s_t+1) - V(s_t), the weight is 1 - min(alpha A_hat^2, 1), alpha = 0.15 (the paper). Its premise is
 that |A_hat| is small on states the target policy visits and large on states it never sees. This
 module measures both in one jitted batch each:
   * "target": the target policy alone from its own start distribution on the full artifact,
@@ -10,6 +9,9 @@ module measures both in one jitted batch each:
   * "walk_near": the walk policy walking up to the artifact in the switching system's env (the
     paper's start distribution), on the steps within the oracle's detection distance, r_t = the
     target's reward on those steps (env metric "target_reward"), V = the target's value.
+Only a fall is terminal (V(s_t+1) = 0). An evaluation episode also ends at success, but the target
+trained on episodes that go on past it (training.run_config: end_on_success False), so its value
+at the success step is the return of standing on: bootstrapping there is what it was trained for.
 """
 from __future__ import annotations
 
@@ -23,6 +25,11 @@ from mjx_setup import evaluate
 from mjx_setup import setup_rewards
 from mjx_setup import system
 from mjx_setup import training
+
+def td_error(reward, value, next_value, fell, gamma: float):
+  """A_hat = r_t + gamma V(s_t+1) - V(s_t), with V(s_t+1) = 0 after a fall (see the module docstring)."""
+  return reward + gamma * next_value * (1.0 - fell) - value
+
 
 def td_errors(env, act, value_fn, reward_fn, mask_fn, gamma: float, key, episodes: int,
               horizon: int, info=None) -> np.ndarray:
@@ -42,7 +49,7 @@ def td_errors(env, act, value_fn, reward_fn, mask_fn, gamma: float, key, episode
       action, state = act(state, k)
       nxt = wrapped.step(state, action)
       done = nxt.done > 0
-      td = reward_fn(nxt) + gamma * value_fn(nxt.obs) * (1.0 - done) - value_fn(state.obs)
+      td = td_error(reward_fn(nxt), value_fn(state.obs), value_fn(nxt.obs), nxt.metrics["fell"], gamma)
       keep = alive & mask_fn(state)
       return (nxt, alive & ~done), (td, keep)
 
@@ -56,6 +63,7 @@ def td_errors(env, act, value_fn, reward_fn, mask_fn, gamma: float, key, episode
 
 def summary(td: np.ndarray) -> dict:
   return {"steps": int(td.size), "mean_abs_td": round(float(np.abs(td).mean()), 4) if td.size else None,
+          "median_abs_td": round(float(np.median(np.abs(td))), 4) if td.size else None,
           "mean_awtv_weight": round(float(np.asarray(setup_rewards.awtv_weight(jnp.asarray(td))).mean()), 4)
           if td.size else None}
 

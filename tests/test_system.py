@@ -89,3 +89,11 @@ def test_td_errors_score_the_masked_steps_of_each_episode(no_setup_system):
   from mjx_setup import setup_rewards
   np.testing.assert_allclose(setup_rewards.awtv_weight(jnp.array([0.0, 1.0, 3.0])),
                              [1.0, 0.85, 0.0], atol=1e-6)
+
+
+def test_td_error_bootstraps_on_every_step_but_a_fall():
+  from mjx_setup import value_check
+  # A success ends an evaluation episode but not a training one, so only a fall cuts V(s_t+1).
+  td = value_check.td_error(reward=jnp.ones(3), value=jnp.full(3, 10.0), next_value=jnp.full(3, 10.0),
+                            fell=jnp.array([0.0, 1.0, 0.0]), gamma=0.9)
+  np.testing.assert_allclose(td, [0.0, -9.0, 0.0], atol=1e-6)
