@@ -19,7 +19,8 @@ One iteration (`make_iteration`, PureJaxRL style):
      transitions only; Brax's gradient update with optax Adam. The setup policy's observation
      normalizer (started from the walk policy's) is updated on the states where it decided.
 
-A training episode ends when the target's phase ends (tau_theta: the jump done, back to walk), at
+A training episode ends when the target's phase ends (`system.target_done`: tau_theta once the
+jump motion has run its course, back to walk), at
 a fall or the goal, or after `episode_length` steps; the env then restarts from a start drawn
 this iteration from the paper's start distribution (walk acts until the oracle detects the block).
 """
@@ -266,7 +267,7 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
   dist = nets.setup.parametric_action_distribution
   policy_apply = nets.setup.policy_network.apply
   switch = system.switch_roles(system_env)
-  tau_theta = jax.vmap(system_env.tau_theta)
+  target_done = system.target_done(system_env)
   info_keys = tuple(system.initial_info(1))
   optimizer = optax.chain(optax.clip_by_global_norm(p.max_grad_norm), optax.adam(p.learning_rate))
   update = gradients.gradient_update_fn(
@@ -292,7 +293,7 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
     steps = steps + 1
     terminal = nxt.done > 0                                  # a fall or the goal
     truncated = (steps >= p.episode_length) & ~terminal
-    phase_over = (role == controller.TARGET) & tau_theta(nxt.pipeline_state)
+    phase_over = (role == controller.TARGET) & target_done(nxt.pipeline_state)
     end = terminal | truncated | phase_over
     target_value = lambda obs: nets.target_value_apply(*frozen.target_value, obs)
     scores = setup_rewards.StepScores(

@@ -47,7 +47,19 @@ def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.C
   cfg.curriculum = curriculum_lib.default_params()
   cfg.target_reference = target_cfg.env.reference.copy_and_resolve_references()
   cfg.target_reward = target_cfg.env.reward.copy_and_resolve_references()   # metrics["target_reward"]
+  # The target hands back only once its motion has run its course (jump phase 1: 1.6 s after the
+  # switch) as well as tau_theta. At the first tau_theta the robot is landing, still moving, and
+  # the walk policy fell from there in 92% of runs (README, "Setup policies").
+  cfg.handback_phase = 1.0
   return cfg
+
+
+def target_done(env: env_lib.BipedEnv):
+  """`done(sim) -> (B,) bool`: the target hands back to walk, tau_theta once the target's motion
+  phase has reached the config's `handback_phase` (0: the paper's tau_theta alone)."""
+  tau_theta = jax.vmap(env.tau_theta)
+  after = float(env.config.get("handback_phase", 0.0))
+  return lambda sim: tau_theta(sim) & (sim.phase >= after)
 
 
 class Setup(NamedTuple):
@@ -98,18 +110,18 @@ def initial_info(episodes: int) -> dict:
 
 def switch_roles(env: env_lib.BipedEnv):
   """`switch(state, switch_logit) -> state`: the controller's role step for a batch (oracle ->
-  setup, `switch_logit` > 0 -> target, tau_theta -> default) and its bookkeeping in state.info.
+  setup, `switch_logit` > 0 -> target, `target_done` -> default) and its bookkeeping in state.info.
 
   Walk and setup share the gait (its clock runs on); a switch to or from the target starts the new
   motion from its beginning. Training passes the setup policy's sampled switch decision as
   `switch_logit` (+-1), evaluation its logit."""
   oracle = jax.vmap(env.oracle)
-  tau_theta = jax.vmap(env.tau_theta)
+  hand_back = target_done(env)
 
   def switch(state, switch_logit):
     sim = state.pipeline_state
     old = state.info["role"]
-    role = controller.step_roles(old, oracle(sim).detected, tau_theta(sim), switch_logit)
+    role = controller.step_roles(old, oracle(sim).detected, hand_back(sim), switch_logit)
     motion_changed = (role == controller.TARGET) != (old == controller.TARGET)
     sim = sim.replace(phase=jnp.where(motion_changed, 0.0, sim.phase))
     first_target = (role == controller.TARGET) & (state.info["switch_x"] == jnp.inf)

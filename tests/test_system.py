@@ -1,5 +1,7 @@
 """The switching system in one jitted batch: roles follow the oracle, tau_phi and tau_theta; "No Setup
 Policy" hands to the target at detection; a policy that takes over starts its expert motion anew."""
+import types
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -89,6 +91,20 @@ def test_td_errors_score_the_masked_steps_of_each_episode(no_setup_system):
   from mjx_setup import setup_rewards
   np.testing.assert_allclose(setup_rewards.awtv_weight(jnp.array([0.0, 1.0, 3.0])),
                              [1.0, 0.85, 0.0], atol=1e-6)
+
+
+def test_target_hands_back_at_tau_theta_only_once_its_motion_has_run(no_setup_system):
+  from typing import NamedTuple
+  class Sim(NamedTuple):
+    landed: jax.Array
+    phase: jax.Array
+  env = no_setup_system[0]
+  assert env.config.handback_phase == 1.0
+  fake = types.SimpleNamespace(tau_theta=lambda sim: sim.landed, config=env.config)
+  sims = Sim(landed=jnp.array([True, True, False, True]), phase=jnp.array([0.5, 1.0, 1.0, 0.999]))
+  np.testing.assert_array_equal(system.target_done(fake)(sims), [False, True, False, False])
+  fake.config = {}   # no handback_phase: the paper's tau_theta alone
+  np.testing.assert_array_equal(system.target_done(fake)(sims), [True, True, False, True])
 
 
 def test_td_error_bootstraps_on_every_step_but_a_fall():
