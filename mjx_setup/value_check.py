@@ -1,9 +1,10 @@
 """Is the target policy's value function accurate on its own states, and not on the walk policy's?
 
 The setup policy's AWTV reward weights the target's value by how well the value function predicts
-the target's reward at a state: with the TD error A_hat = r_t + gamma V(s_t+1) - V(s_t), the weight is 1 - min(alpha A_hat^2, 1), alpha = 0.15 (the paper). Its premise is
-that |A_hat| is small on states the target policy visits and large on states it never sees. This
-module measures both in one jitted batch each:
+the target's reward at a state: with the TD error A_hat = r_t + gamma V(s_t+1) - V(s_t), the
+weight is 1 - min(alpha A_hat^2, 1), alpha = 0.15 (the paper). Its premise is that |A_hat| is
+small on states the target policy visits and large on states it never sees. This module measures
+both in one jitted batch each:
   * "target": the target policy alone from its own start distribution on the full artifact,
     r_t = its own reward;
   * "walk_near": the walk policy walking up to the artifact in the switching system's env (the
@@ -25,6 +26,7 @@ from mjx_setup import evaluate
 from mjx_setup import setup_rewards
 from mjx_setup import system
 from mjx_setup import training
+
 
 def td_error(reward, value, next_value, fell, gamma: float):
   """A_hat = r_t + gamma V(s_t+1) - V(s_t), with V(s_t+1) = 0 after a fall (see the module docstring)."""
