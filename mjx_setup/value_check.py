@@ -29,8 +29,10 @@ from mjx_setup import training
 
 
 def td_error(reward, value, next_value, fell, gamma: float):
-  """A_hat = r_t + gamma V(s_t+1) - V(s_t), with V(s_t+1) = 0 after a fall (see the module docstring)."""
-  return reward + gamma * next_value * (1.0 - fell) - value
+  """setup_rewards.td_error (A_hat), with V(s_t+1) = 0 after a fall only (see the module docstring)."""
+  return setup_rewards.td_error(
+      setup_rewards.StepScores(target_reward=reward, value=value, next_value=next_value * (1.0 - fell),
+                               setup_action=None, target_action=None), gamma)
 
 
 def td_errors(env, act, value_fn, reward_fn, mask_fn, gamma: float, key, episodes: int,
