@@ -63,6 +63,9 @@ def parse_args(argv=None):
                  help="setup: start from random params instead of the walk policy's (ablation)")
   p.add_argument("--no-extended-reward", action="store_true",
                  help="setup: do not add the reward after the switch to the switching step (ablation)")
+  p.add_argument("--extend-until", default=None, choices=("episode", "handback"),
+                 help="setup: where the extended reward's sum ends: the episode's end, walk's steps "
+                      "after the target hands back included (default; Algorithm 1), or the hand-back")
   p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
   return p.parse_args(argv)
 
@@ -95,6 +98,8 @@ def setup_config(args):
     cfg.init = "random"
   if args.no_extended_reward:
     cfg.reward.extended = False
+  if args.extend_until is not None:
+    cfg.reward.extend_until = args.extend_until
   setup_ppo.check_config(cfg)
   return cfg
 
@@ -106,7 +111,8 @@ def main(argv=None):
   if args.kind in ("target", "setup") and args.terrain is None:
     raise ValueError(f"{args.kind} needs --terrain (one of: {', '.join(training.TARGET_TERRAINS)})")
   if args.kind != "setup":
-    for flag in ("walk_checkpoint", "target_checkpoint", "reward", "no_init", "no_extended_reward"):
+    for flag in ("walk_checkpoint", "target_checkpoint", "reward", "no_init", "no_extended_reward",
+                 "extend_until"):
       if getattr(args, flag) not in (None, False):
         raise ValueError(f"--{flag.replace('_', '-')} applies to setup only")
   if args.kind == "setup":

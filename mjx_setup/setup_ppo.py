@@ -10,19 +10,19 @@ One iteration (`make_iteration`, PureJaxRL style):
   2. The setup policy's transitions are the steps where it decided: it kept control (b = 0: its
      torques acted; stored in place) or it switched (b = 1: the target's torques acted, so b alone
      is its action). A switching transition is held back, carried across iterations, until its
-     extended reward is whole (the target's phase ended), then enters that iteration's batch as a
-     terminal one-step transition: the paper's "clear all but the last entry". Every other step is
-     masked out of the loss.
+     extended reward is whole (`setup_rewards.extend`: at the episode's end, by default), then
+     enters that iteration's batch as a terminal one-step transition: the paper's "clear all but
+     the last entry". Every other step is masked out of the loss.
   3. PPO update (`loss`): Brax's GAE over the in-place steps, where a step the setup policy did not
      decide is a GAE cut (the step before a switch bootstraps on the setup value there); Brax's
      clipped surrogate, value loss and entropy bonus, each a mean over the setup policy's
      transitions only; Brax's gradient update with optax Adam. The setup policy's observation
      normalizer (started from the walk policy's) is updated on the states where it decided.
 
-A training episode ends when the target's phase ends (`system.target_done`: tau_theta once the
-jump motion has run its course, back to walk), at
-a fall or the goal, or after `episode_length` steps; the env then restarts from a start drawn
-this iteration from the paper's start distribution (walk acts until the oracle detects the block).
+A training episode ends at a fall (or the goal, with `end_on_goal`), after `episode_length` steps,
+and, with `extend_until` "handback", where the target hands back to walk (`system.target_done`:
+tau_theta once the jump motion has run its course); the env then restarts from a start drawn this
+iteration from the paper's start distribution (walk acts until the oracle detects the block).
 """
 from __future__ import annotations
 
@@ -63,9 +63,13 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
       target_checkpoint=f"assets/target_{terrain}_in_progress/latest",
       init="walk",                # "walk": the walk policy's params (paper); "random" (--no-init)
       # Switch probability per step at initialisation (the switch logit's bias). The walk policy
-      # never switches (deterministic: logit < 0), but PPO must be able to try switching: at 1% a
-      # step it switches ~0.9 s into the 1.5 m detection zone on average.
-      init_switch_prob=0.01,
+      # never switches (deterministic: logit < 0), but PPO must be able to try switching. At 0.4
+      # the sampled system starts as "No Setup" (a switch within ~2 steps of detection: 15%
+      # success), and from standing starts 0.5-0.7 m before the block (9% of the paper's) it
+      # switches at once, where the target succeeds in 80% of runs. At 1% and 5% a step the
+      # switches came while walking, 0.6-1.0 m out, where almost none succeed, and runs learned
+      # never to switch (README, "Setup policies").
+      init_switch_prob=0.4,
       reward=setup_rewards.default_params(),
       ppo=ml_collections.ConfigDict(dict(
           num_timesteps=5_000_000,    # env steps (all roles)
@@ -78,7 +82,13 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
           gae_lambda=0.95,            # Baselines default (gamma is the target's discount)
           clipping_epsilon=0.2,
           max_grad_norm=0.5,         # (the networks are the walk policy's: its checkpoint says)
-          episode_length=600,         # 10 s: walk up to 2.2 m, set up, jump, land
+          # 1000 control steps, 16.7 s: walk up to 0.7 m to detection, set up, jump (1.6 s), land and
+          # walk 3 m to the goal (~190 steps from the target's own start: runs/probes).
+          episode_length=1000,
+          # The goal does not end a training episode (walk walks on to the time limit or the
+          # field's end, 8.7 m past the block): ended there, a switch that reached it would earn
+          # less AWTV than one after which the target dithers and falls (README, "Setup policies").
+          end_on_goal=False,
           eval_every=50,              # iterations between deterministic system evaluations
           num_eval_envs=64,
           eval_horizon=1200,          # the system's goal is past the block: as eval.py
@@ -94,8 +104,8 @@ def check_config(cfg) -> None:
   setup_rewards.check(cfg.reward)
   if cfg.init not in ("walk", "random"):
     raise ValueError(f"init must be 'walk' or 'random', got {cfg.init!r}")
-  if not 0.0 < cfg.init_switch_prob < 1.0:
-    raise ValueError(f"init_switch_prob must be in (0, 1), got {cfg.init_switch_prob}")
+  if not 0.0 < cfg.init_switch_prob < 0.5:   # >= 0.5: the initial policy would switch at once
+    raise ValueError(f"init_switch_prob must be in (0, 0.5), got {cfg.init_switch_prob}")
   p = cfg.ppo
   system.role_indices(p.eval_sampled_roles)
   if p.num_envs % p.num_minibatches:
@@ -268,6 +278,7 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
   policy_apply = nets.setup.policy_network.apply
   switch = system.switch_roles(system_env)
   target_done = system.target_done(system_env)
+  until_handback = cfg.reward.extend_until == "handback"
   info_keys = tuple(system.initial_info(1))
   optimizer = optax.chain(optax.clip_by_global_norm(p.max_grad_norm), optax.adam(p.learning_rate))
   update = gradients.gradient_update_fn(
@@ -291,10 +302,12 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
     nxt = wrapped.step(state, jnp.where(kept[:, None], setup_action, frozen_action))
 
     steps = steps + 1
-    terminal = nxt.done > 0                                  # a fall or the goal
+    terminal = nxt.done > 0                                  # a fall (or the goal: end_on_goal)
     truncated = (steps >= p.episode_length) & ~terminal
-    phase_over = (role == controller.TARGET) & target_done(nxt.pipeline_state)
-    end = terminal | truncated | phase_over
+    handed_back = (role == controller.TARGET) & target_done(nxt.pipeline_state)
+    # The episode goes on under walk after the hand-back unless the extended reward stops there
+    # (then nothing the setup policy did is left to score: the env restarts).
+    end = terminal | truncated | (handed_back & until_handback)
     target_value = lambda obs: nets.target_value_apply(*frozen.target_value, obs)
     scores = setup_rewards.StepScores(
         target_reward=nxt.metrics["target_reward"], value=target_value(state.obs),
@@ -315,9 +328,11 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
         truncation=(~kept | truncated).astype(jnp.float32),
         mask=(kept & ~truncated).astype(jnp.float32),
         switch_obs=pending.obs, switch_log_prob=pending.log_prob, switch_reward=total,
-        # A phase cut short by the time limit has an incomplete return: left out.
-        switch_mask=(completed & (terminal | phase_over)).astype(jnp.float32),
-        stats=dict(ended=end, success=phase_over, fell=nxt.metrics["fell"] > 0, switched=switched,
+        # Whole at the episode's end, whatever ends it: like Baselines (the paper's PPO), the sum
+        # counts a time limit as an end (a switch cut short there is rare in 1000 steps).
+        switch_mask=completed.astype(jnp.float32),
+        stats=dict(ended=end, handed_back=handed_back, goal=end & nxt.pipeline_state.succeeded,
+                   fell=nxt.metrics["fell"] > 0, switched=switched,
                    decided=kept | switched, reward=reward,
                    switch_distance=jnp.where(switched, nxt.pipeline_state.terrain.artifact_start[:, 0]
                                              - state.pipeline_state.data.qpos[:, 0], 0.0)))
@@ -366,7 +381,8 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
     metrics = {f"training/{k}": jnp.mean(v) for k, v in loss_metrics.items()}
     metrics.update({
         "episode/episodes": ended,
-        "episode/success": jnp.sum(stats["success"]) / jnp.maximum(ended, 1),
+        "episode/success": jnp.sum(stats["goal"]) / jnp.maximum(ended, 1),
+        "episode/handbacks": jnp.sum(stats["handed_back"]),
         "episode/fell": jnp.sum(stats["fell"] & stats["ended"]) / jnp.maximum(ended, 1),
         "episode/switches": jnp.sum(stats["switched"]),
         # nan (a gap in the curve) in an iteration without a switch
@@ -392,6 +408,14 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
   return jax.jit(iteration), jax.jit(init_state)
 
 
+def training_env_config(cfg, walk_cfg, target_cfg) -> ml_collections.ConfigDict:
+  """The system env setup training runs in: evaluation's (system.env_config), but with the goal
+  ending an episode only if `ppo.end_on_goal`."""
+  env_cfg = system.env_config(walk_cfg, target_cfg)
+  env_cfg.end_on_success = bool(cfg.ppo.end_on_goal)
+  return env_cfg
+
+
 def env_steps_per_iteration(cfg) -> int:
   return int(cfg.ppo.num_envs) * int(cfg.ppo.unroll_length)
 
@@ -407,7 +431,8 @@ def train(cfg: ml_collections.ConfigDict, out, resume: bool = False, progress: b
   if latest.exists() and not resume:
     raise FileExistsError(f"{out} already holds a run ({latest}); pass --resume or another --out")
   frozen, walk_params, walk_cfg, target_cfg, sources = load_frozen(cfg)
-  system_env = env_lib.BipedEnv(system.env_config(walk_cfg, target_cfg))
+  eval_env = env_lib.BipedEnv(system.env_config(walk_cfg, target_cfg))   # ends at the goal
+  system_env = env_lib.BipedEnv(training_env_config(cfg, walk_cfg, target_cfg))
   nets = make_networks(system_env, walk_cfg, target_cfg)
   gamma = float(target_cfg.ppo.discounting)      # the paper: the target's discount
   like = initial_params(cfg, nets, walk_params, jax.random.PRNGKey(int(cfg.ppo.seed)))
@@ -429,7 +454,7 @@ def train(cfg: ml_collections.ConfigDict, out, resume: bool = False, progress: b
   (out / "config.json").write_text(cfg.to_json(indent=2))
 
   iteration, init_state = make_iteration(system_env, nets, cfg, gamma)
-  evaluate_system = system.make_rollout(system_env, nets.setup.policy_network.apply,
+  evaluate_system = system.make_rollout(eval_env, nets.setup.policy_network.apply,
                                         nets.setup.parametric_action_distribution,
                                         int(cfg.ppo.num_eval_envs), int(cfg.ppo.eval_horizon),
                                         system.role_indices(cfg.ppo.eval_sampled_roles))

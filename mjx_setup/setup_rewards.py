@@ -14,12 +14,16 @@ policies' actions at s_t:
                  the paper's Advantage Weighted Target Value (alpha 0.15, beta 0.01)
 
 Extended reward (`extend`): once the setup policy has switched to the target, every later step's
-reward is added to the setup policy's switching transition, which is held back until the target's
-phase ends (tau_theta hands back to walk, a fall, the goal, or the time limit). Algorithm 1 as
-printed stores the switching step's reward and then adds it once more (the current policy is
-already the target when the "not setup" test runs); we count it once. Our oracle stops "detecting"
-once the base passes the block's end, which happens in the air; Algorithm 1's outer "terrain
-detected" test would then drop the landing, so we sum over the whole target phase instead.
+reward is added to the setup policy's switching transition, which is held back until it is whole.
+Algorithm 1 adds r_hat whenever the current policy is not the setup policy, so after tau_theta the
+walk policy's steps count too: `extend_until` "episode" (the default) sums to the episode's end
+(a fall or the time limit; the goal too with setup_ppo's `end_on_goal`); "handback" stops where
+the target hands back to walk (our first reading, under which the setup policy learned never to
+switch: README, "Setup policies").
+Algorithm 1 as printed stores the switching step's reward and then adds it once more (the current
+policy is already the target when the "not setup" test runs); we count it once. Our oracle stops
+"detecting" once the base passes the block's end, which happens in the air; Algorithm 1's outer
+"terrain detected" test would then drop the landing, so the sum does not depend on detection.
 """
 from __future__ import annotations
 
@@ -30,6 +34,7 @@ import jax.numpy as jnp
 import ml_collections
 
 REWARDS = ("original", "constant", "target_torque", "target_value", "awtv")
+EXTEND_UNTIL = ("episode", "handback")
 
 
 def default_params() -> ml_collections.ConfigDict:
@@ -40,12 +45,15 @@ def default_params() -> ml_collections.ConfigDict:
       constant=1.5,         # constant: reward per step (paper)
       torque_scale=2.0,     # target_torque: exp(-2 (a_setup - a_target)^2) (paper)
       extended=True,        # the extended reward (False: --no-extended-reward)
+      extend_until="episode",   # the extended reward's end: "episode" or "handback" (see above)
   ))
 
 
 def check(params) -> None:
   if params.name not in REWARDS:
     raise ValueError(f"unknown setup reward {params.name!r}; expected one of {REWARDS}")
+  if params.extend_until not in EXTEND_UNTIL:
+    raise ValueError(f"unknown extend_until {params.extend_until!r}; expected one of {EXTEND_UNTIL}")
 
 
 class StepScores(NamedTuple):
@@ -90,10 +98,10 @@ def extend(pending_reward, pending, switched, step_reward, end, extended: bool =
   switched:       the setup policy switched to the target at this step (its transition starts
                   with this step's reward)
   step_reward:    this step's reward
-  end:            the target's phase ends with this step
+  end:            the extended reward's sum ends with this step (`extend_until`)
   Returns (pending_reward, pending, completed): where `completed`, the transition is whole and its
   reward is the returned `pending_reward`. Without `extended`, a switching transition's reward is
-  its own step's only (it still completes at the phase's end, so both variants share one path).
+  its own step's only (it still completes at the same end, so both variants share one path).
   """
   added = jnp.where(pending & extended, step_reward, 0.0)
   total = jnp.where(switched, step_reward, pending_reward + added)

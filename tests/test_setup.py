@@ -87,26 +87,27 @@ def test_each_reward_variant_is_the_papers_formula():
 
 def algorithm_1(events, extended=True):
   """The setup policy's stored rewards per Algorithm 1 (as setup_rewards reads it), one env: events
-  are (who acts, r_hat, target phase ends) with who in default / setup / switch (the setup policy's
+  are (who acts, r_hat, the episode ends) with who in default / setup / switch (the setup policy's
   switching step) / target."""
   stored, after_switch = [], False
   for who, r_hat, end in events:
     if who in ("setup", "switch"):
       stored.append(r_hat)
       after_switch = who == "switch"
-    elif who == "target" and after_switch and extended:
-      stored[-1] += r_hat            # r_final += r_hat
+    elif after_switch and extended:
+      stored[-1] += r_hat            # not the setup policy (target, or walk after tau_theta)
     if end:
       after_switch = False
   return stored
 
 
-# Three envs over 10 steps; env 1's target phase is still running at step 5, where an iteration ends.
+# Three envs over 10 steps; env 0's and env 1's switches are still pending at step 5, where an
+# iteration ends; the target hands back to walk inside env 0's and env 1's episodes.
 EVENTS = [
-    [("default", .1, 0), ("setup", .2, 0), ("switch", .3, 0), ("target", .4, 0), ("target", .5, 1),
-     ("default", .9, 0), ("setup", .7, 0), ("setup", .6, 0), ("switch", .2, 0), ("target", .1, 1)],
+    [("default", .1, 0), ("setup", .2, 0), ("switch", .3, 0), ("target", .4, 0), ("target", .5, 0),
+     ("default", .9, 1), ("default", .3, 0), ("setup", .6, 0), ("switch", .2, 0), ("target", .1, 0)],
     [("setup", .5, 0), ("setup", .5, 0), ("setup", .5, 0), ("switch", 1., 0), ("target", 2., 0),
-     ("target", 3., 0), ("target", 4., 0), ("target", 5., 1), ("default", 9., 0), ("default", 9., 0)],
+     ("target", 3., 0), ("target", 4., 0), ("default", 5., 0), ("default", 9., 1), ("default", 9., 0)],
     [("setup", .3, 0), ("switch", .1, 0), ("target", -.2, 1), ("default", 9., 0), ("setup", .4, 0),
      ("setup", .4, 0), ("setup", .4, 0), ("setup", .4, 0), ("setup", .4, 0), ("setup", .4, 0)],
 ]
@@ -139,8 +140,10 @@ def test_extended_reward_bookkeeping_gives_algorithm_1s_sums(extended):
                      for t in range(10) if completed[t, b]])
     np.testing.assert_allclose([r for _, r in mine], algorithm_1(EVENTS[b], extended)[:len(mine)],
                                rtol=1e-6)
-  # Env 1's switch at step 3 completed at step 7, in the second iteration, with 1 + 2 + 3 + 4 + 5.
-  assert completed[7, 1] and totals[7, 1] == pytest.approx(15.0 if extended else 1.0)
+  # Env 1's switch at step 3 completed at step 8, in the second iteration, with 1 + 2 + 3 + 4 + 5 + 9:
+  # the walk policy's steps after the hand-back count.
+  assert completed[8, 1] and totals[8, 1] == pytest.approx(24.0 if extended else 1.0)
+  assert completed[5, 0] and totals[5, 0] == pytest.approx(2.1 if extended else 0.3)
   assert not completed[:, 2][3:].any() and bool(np.asarray(carry[1])[2]) is False
 
 
@@ -215,6 +218,19 @@ def tiny_setup_config(tmp):
   return cfg
 
 
+def test_setup_training_runs_past_the_goal_and_evaluation_ends_there(tmp_path):
+  from mjx_setup import system
+  cfg = tiny_setup_config(tmp_path)
+  _, _, walk_cfg, target_cfg, _ = setup_ppo.load_frozen(cfg)
+  assert system.env_config(walk_cfg, target_cfg).end_on_success
+  assert not setup_ppo.training_env_config(cfg, walk_cfg, target_cfg).end_on_success
+  cfg.ppo.end_on_goal = True
+  assert setup_ppo.training_env_config(cfg, walk_cfg, target_cfg).end_on_success
+  cfg.reward.extend_until = "never"
+  with pytest.raises(ValueError, match="'never'"):
+    setup_ppo.check_config(cfg)
+
+
 @pytest.fixture(scope="module")
 def setup_run(tmp_path_factory):
   tmp = tmp_path_factory.mktemp("setup")
@@ -242,8 +258,10 @@ def test_setup_run_logs_checkpoints_and_resumes(setup_run):
   with (out / "training.csv").open() as f:
     rows = list(csv.DictReader(f))
   assert [int(r["step"]) for r in rows] == [32, 64, 96]
-  for r in rows:
-    assert 0.0 < float(r["episode/setup_share"]) <= 1.0 and np.isfinite(float(r["training/v_loss"]))
+  # An iteration may hold no setup decision (every env past its switch); the run as a whole does.
+  shares = [float(r["episode/setup_share"]) for r in rows]
+  assert all(0.0 <= x <= 1.0 for x in shares) and max(shares) > 0.0
+  assert all(np.isfinite(float(r["training/v_loss"])) for r in rows)
   assert (out / "best" / "manifest.json").exists() and (out / "learning_curve.png").exists()
 
 
