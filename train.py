@@ -66,6 +66,10 @@ def parse_args(argv=None):
   p.add_argument("--extend-until", default=None, choices=("episode", "handback"),
                  help="setup: where the extended reward's sum ends: the episode's end, walk's steps "
                       "after the target hands back included (default; Algorithm 1), or the hand-back")
+  p.add_argument("--reset-switch-prob", type=float, default=None,
+                 help="setup, with --resume: set the setup policy's switch output to this constant "
+                      "probability per step (every state; in (0, 0.5)) before continuing, e.g. "
+                      "after a stage trained with a near-zero switch probability")
   p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
   return p.parse_args(argv)
 
@@ -112,7 +116,7 @@ def main(argv=None):
     raise ValueError(f"{args.kind} needs --terrain (one of: {', '.join(training.TARGET_TERRAINS)})")
   if args.kind != "setup":
     for flag in ("walk_checkpoint", "target_checkpoint", "reward", "no_init", "no_extended_reward",
-                 "extend_until"):
+                 "extend_until", "reset_switch_prob"):
       if getattr(args, flag) not in (None, False):
         raise ValueError(f"--{flag.replace('_', '-')} applies to setup only")
   if args.kind == "setup":
@@ -122,7 +126,8 @@ def main(argv=None):
       print(cfg.to_json(indent=2))
       return 0
     out = args.out or pathlib.Path("runs") / f"setup_{args.terrain}"
-    _, metrics = setup_ppo.train(cfg, out, resume=args.resume)
+    _, metrics = setup_ppo.train(cfg, out, resume=args.resume,
+                                 reset_switch_prob=args.reset_switch_prob)
     print(json.dumps({"out": str(out), **metrics}))
     return 0
   cfg = training.load_run_config(args.config, args.kind, args.terrain)

@@ -64,6 +64,11 @@ def default_config() -> ml_collections.ConfigDict:
       start_x=terrain_lib.START_X_RANGE,   # m before the (first) artifact, uniform (paper)
       start_y=0.6,               # |y| <= 0.6 m, uniform (paper)
       start_yaw=0.3,             # |yaw| <= 0.3 rad, uniform (paper)
+      # Start-state randomisation (0: the nominal stance at rest). A target policy trained from the
+      # nominal stance alone fails from the stances another policy stops in (README, "Setup
+      # policies"); these widen the states it starts from.
+      start_joint_noise=0.0,     # rad, uniform per leg joint, added to the nominal stance
+      start_velocity_noise=0.0,  # uniform per velocity dof (m/s, rad/s)
       min_height=0.6,            # fall: base less than this above the terrain under it (m)
       max_tilt=0.8,              # fall: |pitch| or |roll| above this (rad)
       detection_distance=oracle_lib.DETECTION_DISTANCE,
@@ -107,6 +112,9 @@ def _check_config(config):
   reference_lib.motion(config.reference)
   if config.get("success", "goal") not in ("goal", "tau_theta"):
     raise ValueError(f"config.success must be 'goal' or 'tau_theta', got {config.success!r}")
+  for key in ("start_joint_noise", "start_velocity_noise"):
+    if not config.get(key, 0.0) >= 0.0:
+      raise ValueError(f"config.{key} must be >= 0, got {config.get(key)}")
 
 
 class BipedEnv(Env):
@@ -169,6 +177,8 @@ class BipedEnv(Env):
                        f"needs {expected} (terrain {self.config.terrain!r})")
     cfg = self.config
     kx, ky, kyaw = jax.random.split(rng, 3)
+    # The noise's keys are folded in, so the start positions of a given key stay as they were.
+    kjoint, kvel = jax.random.split(jax.random.fold_in(rng, 1))
     x = terrain.artifact_start[0] - jax.random.uniform(kx, (), minval=cfg.start_x[0],
                                                        maxval=cfg.start_x[1])
     y = jax.random.uniform(ky, (), minval=-cfg.start_y, maxval=cfg.start_y)
@@ -180,7 +190,12 @@ class BipedEnv(Env):
                                    y + sy * fx + cy * fy).max()
     qpos = self._data0.qpos.at[0:3].set(jnp.stack([x, y, ground + robot.STAND_HEIGHT + 0.002]))
     qpos = qpos.at[3:7].set(jnp.stack([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]))
-    data = self._data0.replace(qpos=qpos, qvel=jnp.zeros_like(self._data0.qvel))
+    joint_noise, velocity_noise = cfg.get("start_joint_noise", 0.0), cfg.get("start_velocity_noise", 0.0)
+    qpos = qpos.at[7:].add(jax.random.uniform(kjoint, qpos[7:].shape, minval=-joint_noise,
+                                              maxval=joint_noise))
+    qvel = jax.random.uniform(kvel, self._data0.qvel.shape, minval=-velocity_noise,
+                              maxval=velocity_noise)
+    data = self._data0.replace(qpos=qpos, qvel=qvel)
     data = mjx.forward(self._model_for(terrain), data)
     contacts = self.foot_contacts(data)
     sim = SimState(data=data, terrain=terrain, contacts=contacts,

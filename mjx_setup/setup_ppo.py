@@ -31,7 +31,7 @@ import math
 import pathlib
 import shutil
 import time
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
@@ -159,6 +159,18 @@ class Networks(NamedTuple):
 
 def switch_logit(prob: float) -> float:
   return math.log(prob) - math.log1p(-prob)
+
+
+def with_switch_prob(policy_params, prob: float):
+  """Setup-policy params whose switch output is a constant `prob` per step in every state (its
+  kernel column zeroed, its bias the logit of `prob`); the torque outputs are untouched. Used on a
+  resumed run (`reset_switch_prob`): a policy trained while it (almost) never switched, such as one
+  that learned where to stand, then explores switching from where it now goes."""
+  if not 0.0 < prob < 0.5:   # >= 0.5: the deterministic policy would switch at once
+    raise ValueError(f"switch probability must be in (0, 0.5), got {prob}")
+  layer = policy_params["params"]["MLP_0"][networks.layer_names(policy_params)[-1]]
+  return networks.with_output_layer(policy_params, layer["kernel"].at[:, -1].set(0.0),
+                                    layer["bias"].at[-1].set(switch_logit(prob)))
 
 
 def _masked_mean(x, mask):
@@ -420,12 +432,17 @@ def env_steps_per_iteration(cfg) -> int:
   return int(cfg.ppo.num_envs) * int(cfg.ppo.unroll_length)
 
 
-def train(cfg: ml_collections.ConfigDict, out, resume: bool = False, progress: bool = True):
+def train(cfg: ml_collections.ConfigDict, out, resume: bool = False, progress: bool = True,
+          reset_switch_prob: Optional[float] = None):
   """Trains (or resumes) the setup policy run in `out`: CSV/TensorBoard logs, a progress bar,
   checkpoints (latest/ every `checkpoint_minutes`, best/ at the best evaluation) with the same
   resume behaviour as training.train (params and step count kept; optimizer state, PRNG stream and
-  the held-back switching transitions start afresh). Returns (setup params, last eval summary)."""
+  the held-back switching transitions start afresh). `reset_switch_prob` (resume only) sets the
+  restored policy's switch output to that constant probability (with_switch_prob). Returns (setup
+  params, last eval summary)."""
   check_config(cfg)
+  if reset_switch_prob is not None and not resume:
+    raise ValueError("reset_switch_prob applies to a resumed run (--resume)")
   out = pathlib.Path(out)
   latest, best = out / training.LATEST, out / training.BEST
   if latest.exists() and not resume:
@@ -441,6 +458,8 @@ def train(cfg: ml_collections.ConfigDict, out, resume: bool = False, progress: b
     manifest = checkpoints.read_manifest(latest)
     start_step, start_wall = int(manifest["env_steps"]), float(manifest["wall_clock_s"])
     params = checkpoints.load(latest, like=like)
+    if reset_switch_prob is not None:
+      params = (params[0], with_switch_prob(params[1], reset_switch_prob), params[2])
   if start_step >= int(cfg.ppo.num_timesteps):
     raise ValueError(f"{latest} already has {start_step} >= num_timesteps={cfg.ppo.num_timesteps} steps")
   out.mkdir(parents=True, exist_ok=True)

@@ -56,6 +56,19 @@ def test_start_distribution(fns):
   assert np.abs(yaw).max() <= 0.3 + 1e-6 and yaw.std() > 0.08
 
 
+def test_start_noise_perturbs_the_stance_and_not_the_start_position(fns):
+  noisy = E.make(terrain="jump", difficulty=1.0, depth="off", start_joint_noise=0.1,
+                 start_velocity_noise=0.2)
+  keys = jax.random.split(jax.random.PRNGKey(1), 4)
+  plain = fns["vreset"](keys).pipeline_state.data
+  moved = jax.jit(jax.vmap(noisy.reset))(keys).pipeline_state.data
+  np.testing.assert_array_equal(np.asarray(plain.qpos[:, :7]), np.asarray(moved.qpos[:, :7]))
+  joints = np.asarray(moved.qpos[:, 7:] - plain.qpos[:, 7:])
+  assert np.abs(joints).max() <= 0.1 + 1e-6 and joints.std() > 0.03
+  assert not np.asarray(plain.qvel).any()
+  assert 0.1 < np.abs(np.asarray(moved.qvel)).max() <= 0.2 + 1e-6
+
+
 def test_contacts_flags_and_prev_contacts_when_standing(env, fns):
   state = fns["reset"](jax.random.PRNGKey(2))
   assert float(state.obs["state"][S["contacts"]].sum()) == 0.0   # placed 2 mm above the ground
@@ -194,6 +207,7 @@ def test_sequence_env_resets_before_the_first_artifact():
     (dict(depth="sometimes"), "sometimes"),
     (dict(substeps=4), "substeps=4"),
     (dict(colour="red"), "colour"),
+    (dict(start_joint_noise=-0.1), "start_joint_noise"),
 ])
 def test_bad_config_is_named(overrides, match):
   with pytest.raises(ValueError, match=match):

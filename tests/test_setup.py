@@ -63,6 +63,24 @@ def test_setup_policy_starts_as_the_walk_policy_and_does_not_switch(walk_params)
   np.testing.assert_allclose(np.asarray(fresh_out[:, -1]), np.asarray(setup_out[:, -1]), rtol=1e-6)
 
 
+def test_reset_switch_prob_keeps_the_torques_and_sets_a_constant_switch_probability(walk_params):
+  _, walk = walk_params
+  nets = tiny_nets()
+  cfg = setup_ppo.run_config("jump")
+  normalizer, policy, _ = setup_ppo.initial_params(cfg, nets, walk, jax.random.PRNGKey(2))
+  # A trained switch output depends on the state; the reset removes that.
+  layer = policy["params"]["MLP_0"][networks.layer_names(policy)[-1]]
+  trained = networks.with_output_layer(policy, layer["kernel"].at[:, -1].set(1.0), layer["bias"])
+  obs = random_obs(jax.random.PRNGKey(3), (32,))
+  apply = lambda params: nets.setup.policy_network.apply(normalizer, params, obs)
+  assert np.ptp(np.asarray(apply(trained)[:, -1])) > 0.1
+  reset = setup_ppo.with_switch_prob(trained, 0.03)
+  np.testing.assert_array_equal(np.asarray(apply(reset)[:, :-1]), np.asarray(apply(trained)[:, :-1]))
+  np.testing.assert_allclose(np.asarray(jax.nn.sigmoid(apply(reset)[:, -1])), 0.03, rtol=1e-4)
+  with pytest.raises(ValueError, match="0.7"):
+    setup_ppo.with_switch_prob(trained, 0.7)
+
+
 def test_each_reward_variant_is_the_papers_formula():
   scores = setup_rewards.StepScores(
       target_reward=jnp.array([1.0, 1.0, 1.0]), value=jnp.array([50.0, 50.0, 50.0]),
@@ -239,7 +257,9 @@ def setup_run(tmp_path_factory):
   setup_ppo.train(cfg, out, progress=False)
   first = checkpoints.read_manifest(out / "latest")
   cfg.ppo.num_timesteps = 96
-  setup_ppo.train(cfg, out, resume=True, progress=False)
+  with pytest.raises(ValueError, match="--resume"):
+    setup_ppo.train(cfg, tmp / "fresh", reset_switch_prob=0.05, progress=False)
+  setup_ppo.train(cfg, out, resume=True, progress=False, reset_switch_prob=0.05)
   return cfg, out, first, tmp
 
 
