@@ -104,8 +104,7 @@ def check_config(cfg) -> None:
   setup_rewards.check(cfg.reward)
   if cfg.init not in ("walk", "random"):
     raise ValueError(f"init must be 'walk' or 'random', got {cfg.init!r}")
-  if not 0.0 < cfg.init_switch_prob < 0.5:   # >= 0.5: the initial policy would switch at once
-    raise ValueError(f"init_switch_prob must be in (0, 0.5), got {cfg.init_switch_prob}")
+  check_switch_prob(cfg.init_switch_prob, "init_switch_prob")
   p = cfg.ppo
   system.role_indices(p.eval_sampled_roles)
   if p.num_envs % p.num_minibatches:
@@ -157,6 +156,13 @@ class Networks(NamedTuple):
   target_value_apply: Any  # the target's value network apply
 
 
+def check_switch_prob(prob: float, name: str) -> None:
+  """A switch output's constant probability per step must be in (0, 0.5): at 0 PPO could never
+  sample a switch, and from 0.5 the deterministic policy would switch at once."""
+  if not 0.0 < prob < 0.5:
+    raise ValueError(f"{name} must be in (0, 0.5), got {prob}")
+
+
 def switch_logit(prob: float) -> float:
   return math.log(prob) - math.log1p(-prob)
 
@@ -166,8 +172,7 @@ def with_switch_prob(policy_params, prob: float):
   kernel column zeroed, its bias the logit of `prob`); the torque outputs are untouched. Used on a
   resumed run (`reset_switch_prob`): a policy trained while it (almost) never switched, such as one
   that learned where to stand, then explores switching from where it now goes."""
-  if not 0.0 < prob < 0.5:   # >= 0.5: the deterministic policy would switch at once
-    raise ValueError(f"switch probability must be in (0, 0.5), got {prob}")
+  check_switch_prob(prob, "reset_switch_prob")
   layer = policy_params["params"]["MLP_0"][networks.layer_names(policy_params)[-1]]
   return networks.with_output_layer(policy_params, layer["kernel"].at[:, -1].set(0.0),
                                     layer["bias"].at[-1].set(switch_logit(prob)))
