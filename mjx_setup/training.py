@@ -346,13 +346,20 @@ def with_action_std(policy_params, std: float):
 
 def resume_curriculum(env_cfg: ml_collections.ConfigDict, training_metrics: dict) -> None:
   """Starts a resumed run's curriculum at the last logged mean levels (Brax hands back no env
-  state, so per-env levels are lost): assistance no higher, difficulty and pushes no lower."""
-  env_cfg.assist.level = min(env_cfg.assist.level,
-                             training_metrics.get("episode/assist_per_step", env_cfg.assist.level))
+  state, so per-env levels are lost): assistance no higher, difficulty and pushes no lower.
+
+  A level whose steps are all 0 does not move, so it is the config's: a fine-tune that sets the
+  push level and push_step to 0 runs without pushes (before 2026-12-16 it was raised back to the
+  last logged level)."""
+  a = env_cfg.assist
+  if a.success_step > 0 or a.failure_step > 0:
+    a.level = min(a.level, training_metrics.get("episode/assist_per_step", a.level))
   c = env_cfg.get("curriculum")
   if c is not None:
-    c.difficulty = max(c.difficulty, training_metrics.get("episode/difficulty_per_step", c.difficulty))
-    c.push = max(c.push, training_metrics.get("episode/push_per_step", c.push))
+    if c.difficulty_step > 0:
+      c.difficulty = max(c.difficulty, training_metrics.get("episode/difficulty_per_step", c.difficulty))
+    if c.push_step > 0:
+      c.push = max(c.push, training_metrics.get("episode/push_per_step", c.push))
 
 
 def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = False,

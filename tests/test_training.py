@@ -132,6 +132,21 @@ def test_eval_runs_the_checkpoint_in_one_batch(run):
     eval_cli.main(["walk", "--checkpoint", str(out / "latest")])
 
 
+def test_resume_keeps_curriculum_levels_only_where_the_curriculum_moves_them():
+  logged = {"episode/assist_per_step": 0.2, "episode/difficulty_per_step": 0.7,
+            "episode/push_per_step": 0.8}
+  cfg = training.run_config("target", "jump").env
+  cfg.assist.level, cfg.curriculum.difficulty, cfg.curriculum.push = 1.0, 0.2, 0.0
+  training.resume_curriculum(cfg, logged)
+  assert (cfg.assist.level, cfg.curriculum.difficulty, cfg.curriculum.push) == (0.2, 0.7, 0.8)
+  # Steps 0: the levels are fixed by the config, whatever was logged.
+  cfg.assist.level = cfg.assist.success_step = cfg.assist.failure_step = 0.0
+  cfg.curriculum.push = cfg.curriculum.push_step = 0.0
+  cfg.curriculum.difficulty, cfg.curriculum.difficulty_step = 0.5, 0.0
+  training.resume_curriculum(cfg, logged)
+  assert (cfg.assist.level, cfg.curriculum.difficulty, cfg.curriculum.push) == (0.0, 0.5, 0.0)
+
+
 def test_failed_runs_are_placed_by_where_the_base_ended():
   n = 4
   episodes = evaluate.Episodes(
