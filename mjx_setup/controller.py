@@ -52,7 +52,7 @@ def with_switch_output(params, logit: float = NEVER_SWITCH_LOGIT):
   outputs are untouched) and tau_phi never fires; applied to walk/target policies it makes them
   stackable with the setup policy.
   """
-  layer = params["params"]["MLP_0"][networks.layer_names(params)[-1]]
+  layer = networks.output_layer(params)
   kernel = jnp.concatenate([layer["kernel"], jnp.zeros_like(layer["kernel"][:, :1])], axis=1)
   bias = jnp.concatenate([layer["bias"], jnp.full((1,), logit, layer["bias"].dtype)])
   return networks.with_output_layer(params, kernel, bias)

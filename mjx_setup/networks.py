@@ -87,6 +87,11 @@ def layer_names(params) -> list:
   return sorted(params["params"]["MLP_0"], key=lambda n: int(n.split("_")[-1]))
 
 
+def output_layer(params) -> dict:
+  """The output layer ({"kernel", "bias"}) of StateDepthMLP params."""
+  return params["params"]["MLP_0"][layer_names(params)[-1]]
+
+
 def with_output_layer(params, kernel, bias):
   """StateDepthMLP params with the output layer's kernel and bias replaced."""
   mlp = params["params"]["MLP_0"]

@@ -173,7 +173,7 @@ def with_switch_prob(policy_params, prob: float):
   resumed run (`reset_switch_prob`): a policy trained while it (almost) never switched, such as one
   that learned where to stand, then explores switching from where it now goes."""
   check_switch_prob(prob, "reset_switch_prob")
-  layer = policy_params["params"]["MLP_0"][networks.layer_names(policy_params)[-1]]
+  layer = networks.output_layer(policy_params)
   return networks.with_output_layer(policy_params, layer["kernel"].at[:, -1].set(0.0),
                                     layer["bias"].at[-1].set(switch_logit(prob)))
 
@@ -259,8 +259,7 @@ def initial_params(cfg, nets: Networks, walk_params, key):
     policy = walk_policy
   else:
     fresh = nets.setup.policy_network.init(k_policy)
-    names = networks.layer_names(fresh)
-    last = fresh["params"]["MLP_0"][names[-1]]   # drop the switch column, then add it as for walk
+    last = networks.output_layer(fresh)   # drop the switch column, then add it as for walk
     policy = networks.with_output_layer(fresh, last["kernel"][:, :-1], last["bias"][:-1])
   policy = controller.with_switch_output(policy, switch_logit(cfg.init_switch_prob))
   return walk_norm, policy, nets.setup.value_network.init(k_value)

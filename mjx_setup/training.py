@@ -336,7 +336,7 @@ def with_action_std(policy_params, std: float):
   import jax.numpy as jnp
   if not 0.001 < std:
     raise ValueError(f"action std must be > 0.001, got {std}")
-  layer = policy_params["params"]["MLP_0"][networks.layer_names(policy_params)[-1]]
+  layer = networks.output_layer(policy_params)
   kernel, bias = layer["kernel"], layer["bias"]
   half = kernel.shape[1] // 2
   raw = float(jnp.log(jnp.expm1(std - 0.001)))

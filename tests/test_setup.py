@@ -69,7 +69,7 @@ def test_reset_switch_prob_keeps_the_torques_and_sets_a_constant_switch_probabil
   cfg = setup_ppo.run_config("jump")
   normalizer, policy, _ = setup_ppo.initial_params(cfg, nets, walk, jax.random.PRNGKey(2))
   # A trained switch output depends on the state; the reset removes that.
-  layer = policy["params"]["MLP_0"][networks.layer_names(policy)[-1]]
+  layer = networks.output_layer(policy)
   trained = networks.with_output_layer(policy, layer["kernel"].at[:, -1].set(1.0), layer["bias"])
   obs = random_obs(jax.random.PRNGKey(3), (32,))
   apply = lambda params: nets.setup.policy_network.apply(normalizer, params, obs)
