@@ -68,6 +68,12 @@ def parse_args(argv=None):
   p.add_argument("--value-check", action="store_true",
                  help="target (with --walk-checkpoint): TD error of the target's value function on "
                       "its own states and on the walk policy's near the artifact")
+  p.add_argument("--save-states", type=pathlib.Path, default=None,
+                 help="single: also write the states the setup policy acted in (Setup Policy row, "
+                      "before each run ended) to this .npz, as start states for a target fine-tune "
+                      "(env config start_states, start_states_share)")
+  p.add_argument("--save-states-every", type=int, default=10,
+                 help="single, with --save-states: keep every Nth policy step of each run")
   p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
   return p.parse_args(argv)
 
@@ -86,8 +92,9 @@ def main(argv=None):
     raise ValueError(f"{args.kind} needs --terrain (one of: jump)")
   if args.kind == "single":
     return single(args)
-  if args.target_checkpoint is not None or args.out is not None or args.sampled_roles:
-    raise ValueError("--target-checkpoint, --sampled-roles and --out go with single")
+  if args.target_checkpoint is not None or args.out is not None or args.sampled_roles \
+      or args.save_states:
+    raise ValueError("--target-checkpoint, --sampled-roles, --out and --save-states go with single")
   if args.value_check and args.walk_checkpoint is None:
     raise ValueError("--value-check needs --walk-checkpoint (the walk policy's states)")
   if not 0.0 <= args.assist <= 1.0:
@@ -167,9 +174,11 @@ def single(args):
   """eval.py single: No Setup Policy and Setup Policy on the same starts (see the docstring)."""
   import jax
   import numpy as np
-  from mjx_setup import checkpoints, controller, results, setup_ppo, system
+  from mjx_setup import checkpoints, controller, results, setup_ppo, start_states, system
   if args.stochastic or args.value_check or args.assist:
     raise ValueError("--stochastic, --value-check and --assist do not apply to single")
+  if args.save_states_every < 1:
+    raise ValueError(f"--save-states-every must be >= 1, got {args.save_states_every}")
   checkpoint = args.checkpoint or pathlib.Path("runs") / f"setup_{args.terrain}" / "latest"
   manifest = checkpoints.read_manifest(checkpoint)
   cfg = manifest.get("config", {})
@@ -184,7 +193,8 @@ def single(args):
   for row, (setup, env) in (("no_setup", system.load(walk, target)),
                             ("setup", setup_ppo.load(walk, target, checkpoint))):
     setup = setup._replace(sampled=sampled)
-    episodes[row], switches = system.rollout(env, setup, key, args.episodes, horizon)
+    record = start_states.recorder(env.grid) if args.save_states and row == "setup" else None
+    episodes[row], switches = system.rollout(env, setup, key, args.episodes, horizon, record)
     rows[row] = system.switch_summary(episodes[row], switches)
     # Per run: success, distance, where it switched (x from the artifact's start, m; None: never).
     runs[row] = [dict(success=bool(s), distance=round(float(d), 4),
@@ -197,6 +207,11 @@ def single(args):
   print(paths["md"].read_text(), end="")
   print(f"wrote {', '.join(str(p) for p in paths.values())}")
   pictures(args, env.grid, episodes["setup"])
+  if args.save_states:
+    snapshots = start_states.select(episodes["setup"].recorded, episodes["setup"].steps,
+                                    args.save_states_every)
+    print(f"wrote {start_states.save(args.save_states, snapshots)} ({len(snapshots.qpos)} start "
+          "states of the setup policy)")
   report = {**rows, "checkpoint": str(checkpoint), "walk_checkpoint": str(walk),
             "target_checkpoint": str(target), "env_steps": manifest.get("env_steps"),
             "terrain": args.terrain, "seed": args.seed, "horizon": horizon,

@@ -50,6 +50,7 @@ from mjx_setup import reference as reference_lib
 from mjx_setup import rewards as rewards_lib
 from mjx_setup import robot
 from mjx_setup import robot_state
+from mjx_setup import start_states as start_states_lib
 from mjx_setup import terrain as terrain_lib
 
 PHYSICS_DT = 1.0 / 120.0
@@ -69,6 +70,10 @@ def default_config() -> ml_collections.ConfigDict:
       # policies"); these widen the states it starts from.
       start_joint_noise=0.0,     # rad, uniform per leg joint, added to the nominal stance
       start_velocity_noise=0.0,  # uniform per velocity dof (m/s, rad/s)
+      # Snapshots of the states another policy hands over from (start_states.py): a share of the
+      # starts is drawn from them, placed before the artifact, instead of the stance above.
+      start_states="",           # .npz path(s), comma-separated (start_states.save); "" for none
+      start_states_share=0.0,    # in [0, 1]: the share of resets that start from a snapshot
       min_height=0.6,            # fall: base less than this above the terrain under it (m)
       max_tilt=0.8,              # fall: |pitch| or |roll| above this (rad)
       detection_distance=oracle_lib.DETECTION_DISTANCE,
@@ -115,6 +120,11 @@ def _check_config(config):
   for key in ("start_joint_noise", "start_velocity_noise"):
     if not config.get(key, 0.0) >= 0.0:
       raise ValueError(f"config.{key} must be >= 0, got {config.get(key)}")
+  share = config.get("start_states_share", 0.0)
+  if not 0.0 <= share <= 1.0:
+    raise ValueError(f"config.start_states_share must be in [0, 1], got {share}")
+  if share > 0.0 and not config.get("start_states"):
+    raise ValueError(f"config.start_states_share={share} needs config.start_states (a .npz path)")
 
 
 class BipedEnv(Env):
@@ -142,6 +152,8 @@ class BipedEnv(Env):
     self._success = config.get("success", "goal")
     data = mujoco.MjData(self.mj_model)
     self._data0 = mjx.put_data(self.mj_model, data)
+    self._start_states = (start_states_lib.load(config.start_states, self.mj_model.nq, self.mj_model.nv)
+                          if config.get("start_states_share", 0.0) > 0.0 else None)
 
   # -- Brax Env interface ----------------------------------------------------------------------
   @property
@@ -190,11 +202,14 @@ class BipedEnv(Env):
                                    y + sy * fx + cy * fy).max()
     qpos = self._data0.qpos.at[0:3].set(jnp.stack([x, y, ground + robot.STAND_HEIGHT + 0.002]))
     qpos = qpos.at[3:7].set(jnp.stack([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]))
+    qvel = jnp.zeros_like(self._data0.qvel)
+    if self._start_states is not None:
+      qpos, qvel = self._maybe_snapshot(jax.random.fold_in(rng, 2), terrain, qpos, qvel)
+      x = qpos[0]
     joint_noise, velocity_noise = cfg.get("start_joint_noise", 0.0), cfg.get("start_velocity_noise", 0.0)
     qpos = qpos.at[7:].add(jax.random.uniform(kjoint, qpos[7:].shape, minval=-joint_noise,
                                               maxval=joint_noise))
-    qvel = jax.random.uniform(kvel, self._data0.qvel.shape, minval=-velocity_noise,
-                              maxval=velocity_noise)
+    qvel = qvel + jax.random.uniform(kvel, qvel.shape, minval=-velocity_noise, maxval=velocity_noise)
     data = self._data0.replace(qpos=qpos, qvel=qvel)
     data = mjx.forward(self._model_for(terrain), data)
     contacts = self.foot_contacts(data)
@@ -214,6 +229,16 @@ class BipedEnv(Env):
       metrics["target_reward"] = jnp.zeros(())
     return State(pipeline_state=sim, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
                  metrics=metrics, info={})
+
+  def _maybe_snapshot(self, rng, terrain, qpos, qvel):
+    """With probability start_states_share, a stored snapshot (uniform) placed before `terrain`'s
+    artifact instead of (qpos, qvel); the start noise is added to either."""
+    k_use, k_pick = jax.random.split(rng)
+    snapshots = self._start_states
+    i = jax.random.randint(k_pick, (), 0, snapshots.qpos.shape[0])
+    use = jax.random.uniform(k_use) < self.config.start_states_share
+    return (jnp.where(use, start_states_lib.placed(snapshots.qpos[i], terrain, self.grid), qpos),
+            jnp.where(use, snapshots.qvel[i], qvel))
 
   def step(self, state: State, action: jax.Array) -> State:
     if tuple(action.shape) != (self.action_size,):

@@ -28,6 +28,7 @@ class Episodes(NamedTuple):
   trajectory: np.ndarray  # (steps of the shown episode, nq): its qpos per policy step, for rendering
   heights: np.ndarray     # (nrow, ncol): the shown episode's terrain
   shown: int = 0          # which episode `trajectory` is: the first that succeeded, else 0
+  recorded: Optional[dict] = None   # make_run's `record` per step, (horizon, N, ...), if asked
 
   def summary(self) -> dict:
     return {"episodes": int(self.success.shape[0]),
@@ -68,10 +69,11 @@ def run(env: env_lib.BipedEnv, act: Callable, key: jax.Array, episodes: int, hor
 
 
 def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
-             info: Optional[dict] = None) -> Callable:
+             info: Optional[dict] = None, record: Optional[Callable] = None) -> Callable:
   """`run` compiled once for any params: returns `run_with(params, key) -> (Episodes, final info)`
   for an actor `act(params, state, key) -> (action, state)` (a training loop evaluates new params
-  without recompiling)."""
+  without recompiling). `record(state) -> dict of (N, ...)`, if given, is applied at every step to
+  the state the action was chosen in (after `act`) and returned as Episodes.recorded."""
   if episodes < 1 or horizon < 1:
     raise ValueError(f"need episodes >= 1 and horizon >= 1, got {episodes}, {horizon}")
   wrapped = env_lib.BatchedDepthWrapper(env_lib.brax_training.VmapWrapper(env)) \
@@ -93,6 +95,7 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
     def body(carry, k):
       state, alive, steps, x_max, end = carry
       action, state = act(params, state, k)
+      recorded = record(state) if record else {}
       state = wrapped.step(state, action)
       # An env whose episode ended runs on, its outcome kept from its end. Freezing its whole state
       # instead froze the batch's depth clock with it (BatchedDepthWrapper reads env 0's), and the
@@ -102,10 +105,10 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
                                                     new, old), now, end)
       carry = (state, alive & ~(state.done > 0), steps + alive,
                jnp.where(alive, jnp.maximum(x_max, now["x"]), x_max), end)
-      return carry, state.pipeline_state.data.qpos
+      return carry, (state.pipeline_state.data.qpos, recorded)
 
     init = (state, jnp.ones(episodes, bool), jnp.zeros(episodes, jnp.int32), start_x, outcome(state))
-    (state, alive, steps, x_max, end), qpos = jax.lax.scan(body, init,
+    (state, alive, steps, x_max, end), (qpos, recorded) = jax.lax.scan(body, init,
                                                             jax.random.split(k_act, horizon))
     success, fell = end["success"], end["fell"]
     distance = jnp.clip((x_max - start_x) / (goal_x - start_x), 0.0, 1.0)
@@ -116,11 +119,12 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
     # The episode to show (render): the first success (argmax of all-False is 0), since a picture
     # of a policy's result should show what it does when it works. Only its qpos leaves the jit.
     shown = jnp.argmax(success)
-    return outcomes, shown, qpos[:, shown], terrain.heights[shown], end["info"]
+    return outcomes, shown, qpos[:, shown], terrain.heights[shown], end["info"], recorded
 
   def run_with(params, key):
-    outcomes, shown, qpos, heights, final_info = jax.tree.map(np.asarray, go(params, key))
+    outcomes, shown, qpos, heights, final_info, recorded = jax.tree.map(np.asarray, go(params, key))
     shown = int(shown)
     trajectory = qpos[:max(int(outcomes["steps"][shown]), 1)]
-    return Episodes(**outcomes, trajectory=trajectory, heights=heights, shown=shown), final_info
+    return Episodes(**outcomes, trajectory=trajectory, heights=heights, shown=shown,
+                    recorded=recorded if record else None), final_info
   return run_with

@@ -165,12 +165,13 @@ def act(env: env_lib.BipedEnv, setup: Setup):
 
 
 def make_rollout(env: env_lib.BipedEnv, apply_fn, distribution, episodes: int, horizon: int,
-                 sampled: tuple = ()):
+                 sampled: tuple = (), record=None):
   """`rollout(policies, key) -> (Episodes, per-env dict)`, compiled once for any policies: episodes
   through the switching system; the dict says where each switched to the target (base x minus the
-  artifact's start; nan if never) and whether tau_theta handed back to the walk policy."""
+  artifact's start; nan if never) and whether tau_theta handed back to the walk policy. `record`: see
+  evaluate.make_run."""
   run = evaluate.make_run(env, policy_act(env, apply_fn, distribution, sampled), episodes, horizon,
-                          initial_info(episodes))
+                          initial_info(episodes), record)
 
   def rollout_with(policies, key):
     result, final = run(policies, key)
@@ -179,10 +180,10 @@ def make_rollout(env: env_lib.BipedEnv, apply_fn, distribution, episodes: int, h
   return rollout_with
 
 
-def rollout(env: env_lib.BipedEnv, setup: Setup, key, episodes: int, horizon: int):
+def rollout(env: env_lib.BipedEnv, setup: Setup, key, episodes: int, horizon: int, record=None):
   """`make_rollout` run once on the setup's policies."""
   return make_rollout(env, setup.apply_fn, setup.distribution, episodes, horizon,
-                      setup.sampled)(setup.policies, key)
+                      setup.sampled, record)(setup.policies, key)
 
 
 def switch_summary(result: evaluate.Episodes, switches: dict) -> dict:

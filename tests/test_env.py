@@ -7,6 +7,7 @@ import pytest
 from mjx_setup import env as E
 from mjx_setup import robot
 from mjx_setup import robot_state as RS
+from mjx_setup import start_states as SS
 from mjx_setup import terrain as T
 
 S = RS.SLICES
@@ -67,6 +68,60 @@ def test_start_noise_perturbs_the_stance_and_not_the_start_position(fns):
   assert np.abs(joints).max() <= 0.1 + 1e-6 and joints.std() > 0.03
   assert not np.asarray(plain.qvel).any()
   assert 0.1 < np.abs(np.asarray(moved.qvel)).max() <= 0.2 + 1e-6
+
+
+def test_start_states_are_placed_before_the_artifact_and_mixed_by_share(fns, tmp_path):
+  """A snapshot saved relative to one terrain starts the robot in the same pose and motion, at the
+  same offset from another terrain's artifact; share 0.5 mixes snapshots with the nominal starts."""
+  keys = jax.random.split(jax.random.PRNGKey(3), 8)
+  plain = fns["vreset"](keys).pipeline_state
+  env = E.make(terrain="jump", difficulty=1.0, depth="off")
+  qpos = plain.data.qpos.at[:, 7:].add(0.2).at[:, 2].add(0.05)   # a bent, lifted stance
+  qvel = jnp.broadcast_to(jnp.linspace(-1.0, 1.0, env.mj_model.nv), plain.data.qvel.shape)
+  relative = SS.to_relative(qpos, plain.terrain.heights, plain.terrain.artifact_start[:, 0], env.grid)
+  path = SS.save(tmp_path / "states.npz", SS.Snapshots(np.asarray(relative[:1]), np.asarray(qvel[:1])))
+  only = E.make(terrain="jump", difficulty=0.6, depth="off", start_states=str(path),
+                start_states_share=1.0)
+  other = jax.jit(jax.vmap(only.reset))(jax.random.split(jax.random.PRNGKey(4), 4)).pipeline_state
+  offset = float(qpos[0, 0] - plain.terrain.artifact_start[0, 0])
+  np.testing.assert_allclose(np.asarray(other.data.qpos[:, 0] - other.terrain.artifact_start[:, 0]),
+                             offset, atol=1e-5)
+  np.testing.assert_allclose(np.asarray(other.data.qpos[:, 1:]),
+                             np.broadcast_to(np.asarray(qpos[0, 1:]), (4, env.mj_model.nq - 1)),
+                             atol=1e-5)   # the ground before the block is at 0 on both terrains
+  np.testing.assert_allclose(np.asarray(other.data.qvel), np.asarray(qvel[:4]), atol=1e-6)
+  np.testing.assert_allclose(np.asarray(other.start_x), np.asarray(other.data.qpos[:, 0]))
+  half = E.make(terrain="jump", difficulty=1.0, depth="off", start_states=f"{path},{path}",
+                start_states_share=0.5)   # two files, concatenated
+  mixed = jax.jit(jax.vmap(half.reset))(jax.random.split(jax.random.PRNGKey(5), 32)).pipeline_state
+  from_snapshot = np.abs(np.asarray(mixed.data.qvel)).max(axis=1) > 0.5
+  assert 6 <= from_snapshot.sum() <= 26
+  nominal = np.asarray(mixed.data.qpos[~from_snapshot, 7:])
+  np.testing.assert_allclose(nominal, np.broadcast_to(np.asarray(plain.data.qpos[0, 7:]), nominal.shape))
+
+
+def test_select_keeps_the_roles_states_every_nth_step_while_running():
+  steps_, envs = 6, 2
+  role = np.full((steps_, envs), 1)
+  role[:2, 0] = 0                                   # env 0: walk for 2 steps, then setup
+  qpos = np.arange(steps_ * envs, dtype=float).reshape(steps_, envs, 1) * np.ones(3)
+  recorded = dict(role=role, qpos=qpos, qvel=qpos[..., :2])
+  picked = SS.select(recorded, steps=np.array([6, 3]), every=2)
+  # env 0: steps 2, 4 (setup, even); env 1: steps 0, 2 (its episode ran 3 steps)
+  assert sorted(picked.qpos[:, 0].tolist()) == [1.0, 4.0, 5.0, 8.0]
+  assert picked.qvel.shape == (4, 2)
+
+
+def test_bad_start_states_are_named(tmp_path):
+  with pytest.raises(ValueError, match="start_states_share=0.5 needs config.start_states"):
+    E.make(start_states_share=0.5)
+  with pytest.raises(ValueError, match="start_states_share must be in"):
+    E.make(start_states="x.npz", start_states_share=1.5)
+  with pytest.raises(FileNotFoundError, match="missing.npz"):
+    E.make(depth="off", start_states=str(tmp_path / "missing.npz"), start_states_share=0.5)
+  np.savez(tmp_path / "short.npz", qpos=np.zeros((3, 7)), qvel=np.zeros((3, 18)))
+  with pytest.raises(ValueError, match=r"qpos \(3, 7\).*\(N, 19\)"):
+    E.make(depth="off", start_states=str(tmp_path / "short.npz"), start_states_share=0.5)
 
 
 def test_contacts_flags_and_prev_contacts_when_standing(env, fns):

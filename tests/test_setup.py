@@ -13,6 +13,7 @@ from mjx_setup import controller
 from mjx_setup import networks
 from mjx_setup import setup_ppo
 from mjx_setup import setup_rewards
+from mjx_setup import start_states
 from mjx_setup import training
 
 OBS_SIZE = {"state": (51,), "pixels/depth": (48, 48, 1)}
@@ -290,8 +291,14 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
   _, out, _, tmp = setup_run
   assert eval_cli.main(["single", "--terrain", "jump", "--checkpoint", str(out / "latest"),
                         "--episodes", "2", "--horizon", "16", "--out", str(tmp / "results"),
-                        "--sampled-roles", "walk,setup", "--json"]) == 0
+                        "--sampled-roles", "walk,setup", "--json",
+                        "--save-states", str(tmp / "states.npz"), "--save-states-every", "1"]) == 0
   report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+  # The setup policy's states, relative to the block: before it, standing height above the ground.
+  states = start_states.load(tmp / "states.npz", 19, 18)
+  assert len(states.qpos) >= 1
+  assert float(states.qpos[:, 0].max()) < 0.0 and -2.3 < float(states.qpos[:, 0].min())
+  assert 0.7 < float(states.qpos[:, 2].min()) and float(states.qpos[:, 2].max()) < 1.3
   assert report["sampled_roles"] == ["default", "setup"]   # (test_system covers the mean actions)
   for row in ("setup", "no_setup"):
     assert set(report[row]) >= {"success", "distance", "switched", "mean_switch_x"}

@@ -1,0 +1,97 @@
+"""Start-state snapshots: the states a setup policy hands over from, as starts for a target policy.
+
+A target policy trained from its own start distribution only knows the value of states near it; a
+setup policy trained on AWTV goes wherever the target's value function rates a state too high (the
+paper's limitation paragraph: "if we allowed further training of the target policies ... include
+more states"; README, "Setup policies"). These are the states to train the target from: `recorder`
+takes, per env and step of a system rollout, the state a role acted in; `select` keeps the setup
+policy's (each a state it might have switched in; one it did switch in is the target's first);
+`save` writes them and the env's `start_states` config draws from them (env.py).
+
+A snapshot is stored relative to its terrain: x from the artifact's start, z above the ground
+under the base. So it fits any terrain of the same kind (a single artifact; on a sequence, the
+first one).
+"""
+from __future__ import annotations
+
+import os
+import pathlib
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_setup import controller
+from mjx_setup import terrain as terrain_lib
+
+
+class Snapshots(NamedTuple):
+  qpos: np.ndarray   # (N, nq), x from the artifact's start, z above the ground under the base
+  qvel: np.ndarray   # (N, nv)
+
+
+def to_relative(qpos, heights, artifact_x, grid: terrain_lib.GridSpec):
+  """Batched qpos (B, nq) with x measured from `artifact_x` (B,) and z above the ground under it."""
+  ground = jax.vmap(lambda h, x, y: terrain_lib.height_at(h, grid, x, y))(heights, qpos[:, 0],
+                                                                          qpos[:, 1])
+  return qpos.at[:, 0].add(-artifact_x).at[:, 2].add(-ground)
+
+
+def placed(qpos, terrain: terrain_lib.Terrain, grid: terrain_lib.GridSpec):
+  """One relative snapshot's qpos (nq,) placed before `terrain`'s artifact (inverse of to_relative)."""
+  x = terrain.artifact_start[0] + qpos[0]
+  return qpos.at[0].set(x).at[2].add(terrain_lib.height_at(terrain.heights, grid, x, qpos[1]))
+
+
+def recorder(grid: terrain_lib.GridSpec):
+  """`record(state)` for evaluate.make_run: each env's relative qpos, qvel and the role acting."""
+  def record(state):
+    sim = state.pipeline_state
+    return dict(qpos=to_relative(sim.data.qpos, sim.terrain.heights, sim.terrain.artifact_start[:, 0],
+                                 grid),
+                qvel=sim.data.qvel, role=state.info["role"])
+  return record
+
+
+def select(recorded: dict, steps: np.ndarray, every: int, role: int = controller.SETUP) -> Snapshots:
+  """The recorded states (per step, (T, B, ...)) where `role` acted, every `every`th step of each
+  episode, before it ended (`steps`: (B,) policy steps each episode ran)."""
+  if every < 1:
+    raise ValueError(f"every must be >= 1, got {every}")
+  t = np.arange(recorded["role"].shape[0])[:, None]
+  keep = (recorded["role"] == role) & (t % every == 0) & (t < np.asarray(steps)[None, :])
+  return Snapshots(qpos=np.asarray(recorded["qpos"])[keep], qvel=np.asarray(recorded["qvel"])[keep])
+
+
+def save(path, snapshots: Snapshots) -> pathlib.Path:
+  """Writes `snapshots` to `path` (.npz) atomically (a temporary file, then a rename)."""
+  path = pathlib.Path(path)
+  if path.suffix != ".npz":
+    raise ValueError(f"start states are saved as .npz, got {str(path)!r}")
+  if len(snapshots.qpos) == 0:
+    raise ValueError(f"no start states to save to {path} (the role never acted)")
+  path.parent.mkdir(parents=True, exist_ok=True)
+  tmp = path.with_name(path.name + ".tmp.npz")
+  np.savez(tmp, qpos=np.asarray(snapshots.qpos, np.float32), qvel=np.asarray(snapshots.qvel, np.float32))
+  os.replace(tmp, path)
+  return path
+
+
+def load(paths: str, nq: int, nv: int) -> Snapshots:
+  """Snapshots from one .npz path or several, comma-separated (concatenated), checked against the
+  model's nq and nv, as jax arrays."""
+  qpos, qvel = [], []
+  for path in (pathlib.Path(p.strip()) for p in str(paths).split(",")):
+    if not path.is_file():
+      raise FileNotFoundError(f"start states file {str(path)!r} does not exist")
+    with np.load(path) as data:
+      if "qpos" not in data or "qvel" not in data:
+        raise ValueError(f"{path} has arrays {sorted(data)}, expected 'qpos' and 'qvel'")
+      q, v = data["qpos"], data["qvel"]
+    if q.ndim != 2 or q.shape[1] != nq or v.shape != (q.shape[0], nv) or not len(q):
+      raise ValueError(f"{path} holds qpos {q.shape} and qvel {v.shape}; this model needs "
+                       f"(N, {nq}) and (N, {nv}) with N >= 1")
+    qpos.append(q)
+    qvel.append(v)
+  return Snapshots(qpos=jnp.asarray(np.concatenate(qpos)), qvel=jnp.asarray(np.concatenate(qvel)))
