@@ -101,10 +101,10 @@ def test_start_states_are_placed_before_the_artifact_and_mixed_by_share(fns, tmp
 
 
 def test_select_keeps_the_roles_states_every_nth_step_while_running():
-  steps_, envs = 6, 2
-  role = np.full((steps_, envs), 1)
+  horizon, envs = 6, 2
+  role = np.full((horizon, envs), 1)
   role[:2, 0] = 0                                   # env 0: walk for 2 steps, then setup
-  qpos = np.arange(steps_ * envs, dtype=float).reshape(steps_, envs, 1) * np.ones(3)
+  qpos = np.arange(horizon * envs, dtype=float).reshape(horizon, envs, 1) * np.ones(3)
   recorded = dict(role=role, qpos=qpos, qvel=qpos[..., :2])
   picked = SS.select(recorded, steps=np.array([6, 3]), every=2)
   # env 0: steps 2, 4 (setup, even); env 1: steps 0, 2 (its episode ran 3 steps)
