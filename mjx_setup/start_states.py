@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 import pathlib
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -27,8 +27,9 @@ from mjx_setup import terrain as terrain_lib
 
 
 class Snapshots(NamedTuple):
-  qpos: np.ndarray   # (N, nq), x from the artifact's start, z above the ground under the base
-  qvel: np.ndarray   # (N, nv)
+  """NumPy arrays from `select`, jax arrays from `load` (the env indexes them inside jit)."""
+  qpos: Any   # (N, nq), x from the artifact's start, z above the ground under the base
+  qvel: Any   # (N, nv)
 
 
 def to_relative(qpos, heights, artifact_x, grid: terrain_lib.GridSpec):
