@@ -61,6 +61,10 @@ def parse_args(argv=None):
                       "the paper's alternatives)")
   p.add_argument("--no-init", action="store_true",
                  help="setup: start from random params instead of the walk policy's (ablation)")
+  p.add_argument("--gait-control", action="store_true",
+                 help="setup: give the setup policy one more action that scales the walk gait's "
+                      "swing (0: stand in the stance pose), so it can stop and stand, not only step "
+                      "in place (starts as the walk gait: the walk policy's behaviour is kept)")
   p.add_argument("--no-extended-reward", action="store_true",
                  help="setup: do not add the reward after the switch to the switching step (ablation)")
   p.add_argument("--extend-until", default=None, choices=("episode", "handback"),
@@ -100,6 +104,8 @@ def setup_config(args):
     cfg.reward.name = args.reward
   if args.no_init:
     cfg.init = "random"
+  if args.gait_control:
+    cfg.gait_control = True
   if args.no_extended_reward:
     cfg.reward.extended = False
   if args.extend_until is not None:
@@ -115,8 +121,8 @@ def main(argv=None):
   if args.kind in ("target", "setup") and args.terrain is None:
     raise ValueError(f"{args.kind} needs --terrain (one of: {', '.join(training.TARGET_TERRAINS)})")
   if args.kind != "setup":
-    for flag in ("walk_checkpoint", "target_checkpoint", "reward", "no_init", "no_extended_reward",
-                 "extend_until", "reset_switch_prob"):
+    for flag in ("walk_checkpoint", "target_checkpoint", "reward", "no_init", "gait_control",
+                 "no_extended_reward", "extend_until", "reset_switch_prob"):
       if getattr(args, flag) not in (None, False):
         raise ValueError(f"--{flag.replace('_', '-')} applies to setup only")
   if args.kind == "setup":

@@ -58,6 +58,22 @@ def with_switch_output(params, logit: float = NEVER_SWITCH_LOGIT):
   return networks.with_output_layer(params, kernel, bias)
 
 
+def with_gait_output(params, std: float = 0.3):
+  """The policy params with one more action, the gait amplitude's (env `gait_amplitude_action`):
+  its mean's column (zero weights and bias: tanh(0) = 0, the walk gait unchanged) after the
+  motors' means, its scale's (zero weights, a bias giving `std`) after the motors' scales. Applied
+  to the walk policy it keeps its actions; to walk and target it makes them stackable. Apply it
+  before with_switch_output."""
+  layer = networks.output_layer(params)
+  kernel, bias = layer["kernel"], layer["bias"]
+  n = kernel.shape[1] // 2
+  column = jnp.zeros_like(kernel[:, :1])
+  scale_bias = jnp.log(jnp.expm1(jnp.asarray([std - networks.MIN_STD], bias.dtype)))
+  return networks.with_output_layer(
+      params, jnp.concatenate([kernel[:, :n], column, kernel[:, n:], column], axis=1),
+      jnp.concatenate([bias[:n], jnp.zeros((1,), bias.dtype), bias[n:], scale_bias]))
+
+
 def role_outputs(apply_fn, policies: Policies, obs):
   """Every role's raw network output for a batch: (3, batch, outputs)."""
   return jax.vmap(apply_fn, in_axes=(0, 0, None))(policies.normalizer, policies.params, obs)

@@ -88,6 +88,12 @@ def default_config() -> ml_collections.ConfigDict:
       success="goal",            # "goal" (reach terrain.goal_x) or "tau_theta" (a target policy)
       settle_steps=30,           # "tau_theta" success: control steps it must hold in all (0.5 s)
       end_on_success=True,       # success ends the episode (evaluation); training runs set False
+      # One more action, after the motors' (a setup policy's, setup_ppo.py): a in [-1, 1] scales
+      # the walk gait's swing by g = 1 + min(a, 0) while the default or setup policy acts (g = 0:
+      # the stance pose; a >= 0: the gait unchanged). The PD residual (+-0.3 rad) alone cannot
+      # cancel the gait's 0.7 rad knee swing, so without it a policy that starts from the walk
+      # policy can only step in place, never stand still.
+      gait_amplitude_action=False,
   ))
 
 
@@ -115,6 +121,9 @@ def _check_config(config):
   rewards_lib.get(config.reward.name)
   actuation_lib.check(config.actuation)
   reference_lib.motion(config.reference)
+  if config.get("gait_amplitude_action", False) and config.reference.get("motion", "walk") != "walk":
+    raise ValueError(f"config.gait_amplitude_action scales the walk gait; the expert motion is "
+                     f"{config.reference.motion!r}")
   if config.get("success", "goal") not in ("goal", "tau_theta"):
     raise ValueError(f"config.success must be 'goal' or 'tau_theta', got {config.success!r}")
   for key in ("start_joint_noise", "start_velocity_noise"):
@@ -150,6 +159,8 @@ class BipedEnv(Env):
     if self._target_motion is not None:
       self._target_reward_fn = rewards_lib.get(config.target_reward.name)[0]
     self._success = config.get("success", "goal")
+    self._gait_action = bool(config.get("gait_amplitude_action", False))
+    self._stance = reference_lib.stance(config.reference) if self._gait_action else None
     data = mujoco.MjData(self.mj_model)
     self._data0 = mjx.put_data(self.mj_model, data)
     self._start_states = (start_states_lib.load(config.start_states, self.mj_model.nq, self.mj_model.nv)
@@ -163,7 +174,7 @@ class BipedEnv(Env):
 
   @property
   def action_size(self) -> int:
-    return self.mj_model.nu
+    return self.mj_model.nu + int(self._gait_action)
 
   @property
   def backend(self) -> str:
@@ -219,7 +230,7 @@ class BipedEnv(Env):
                    succeeded=jnp.zeros((), bool))
     vec = self.state_vector(sim, contacts)
     obs = {"state": vec, "pixels/depth": self._depth_or_blank(sim)}
-    _, terms = self._reward(sim, vec, vec, jnp.zeros(self.action_size), x, jnp.array(False),
+    _, terms = self._reward(sim, vec, vec, jnp.zeros(self.mj_model.nu), x, jnp.array(False),
                             jnp.array(False))
     metrics = {"progress": jnp.zeros(()), "success": jnp.zeros(()), "fell": jnp.zeros(()),
                "tau_theta": jnp.zeros(()), "assist_per_step": jnp.zeros(()),
@@ -249,6 +260,10 @@ class BipedEnv(Env):
     push = state.info.get("push_force", jnp.zeros(3))
     role = state.info.get("role", controller_lib.DEFAULT)
     ref_joints, ref_height, ref_speed, above_terrain = self._expert(sim.phase, role)
+    if self._gait_action:
+      action, gait = action[:-1], 1.0 + jnp.minimum(action[-1], 0.0)
+      ref_joints = jnp.where(role == controller_lib.TARGET, ref_joints,
+                             self._stance + gait * (ref_joints - self._stance))
     # The gait's base height is above the terrain under the robot; the jump's above the start ground.
     ground_z = jnp.where(above_terrain,
                          sim.data.qpos[2] - state.obs["state"][robot_state.SLICES["height"]], 0.0)

@@ -24,6 +24,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from flax import linen
 
 STATE_KEY, DEPTH_KEY = "state", "pixels/depth"
+MIN_STD = 0.001   # the tanh-Gaussian's smallest std (Brax's default)
 
 
 class StateDepthMLP(linen.Module):
@@ -72,7 +73,7 @@ def make_ppo_networks(observation_size, action_size: int,
   for key in (STATE_KEY, DEPTH_KEY):
     if key not in observation_size:
       raise ValueError(f"observation needs a {key!r} entry, got {sorted(observation_size)}")
-  action_dist = distribution.NormalTanhDistribution(event_size=action_size)
+  action_dist = distribution.NormalTanhDistribution(event_size=action_size, min_std=MIN_STD)
   policy = StateDepthMLP(tuple(policy_hidden_layer_sizes) + (action_dist.param_size + int(switch_output),),
                          depth_pool, depth_features)
   value = StateDepthMLP(tuple(value_hidden_layer_sizes) + (1,), depth_pool, depth_features)

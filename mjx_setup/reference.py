@@ -65,6 +65,15 @@ def motion(params):
   raise ValueError(f"unknown expert motion {name!r}; expected 'walk' or 'jump'")
 
 
+def stance(params):
+  """(12,) the gait's joint angles with its swing taken out (hip_amplitude, hip_lift and swing_knee
+  zero): both legs in the stance pose, standing. The gait is linear in those three, so
+  stance + g * (joint_targets(p) - stance) is the gait with its swing scaled by g."""
+  still = params.copy_and_resolve_references()
+  still.hip_amplitude = still.hip_lift = still.swing_knee = 0.0
+  return joint_targets(jnp.zeros(()), still)
+
+
 def _leg(u, swing: bool, params):
   """(hip_y, knee, ankle_y) of one leg at half-cycle progress u in [0, 1)."""
   c, s = jnp.cos(jnp.pi * u), jnp.sin(jnp.pi * u)

@@ -70,6 +70,9 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
       # switches came while walking, 0.6-1.0 m out, where almost none succeed, and runs learned
       # never to switch (README, "Setup policies").
       init_switch_prob=0.4,
+      # One more action that scales the walk gait's swing (env `gait_amplitude_action`; at
+      # initialisation the gait is unchanged). Off, the setup policy can only step in place.
+      gait_control=False,
       reward=setup_rewards.default_params(),
       ppo=ml_collections.ConfigDict(dict(
           num_timesteps=5_000_000,    # env steps (all roles)
@@ -237,6 +240,21 @@ def loss(params: brax_losses.PPONetworkParams, normalizer, batch: Batch, key, ne
                      transitions=jnp.sum(mask), kl_approx=_masked_mean(-jnp.log(ratio), mask))
 
 
+def system_env_config(cfg, walk_cfg, target_cfg) -> ml_collections.ConfigDict:
+  """The setup policy's system env: system.env_config with its gait action if `gait_control`."""
+  env_cfg = system.env_config(walk_cfg, target_cfg)
+  env_cfg.gait_amplitude_action = bool(cfg.get("gait_control", False))
+  return env_cfg
+
+
+def frozen_outputs(cfg, params, logit: float = controller.NEVER_SWITCH_LOGIT):
+  """A walk or target policy's params padded to the setup policy's outputs: the gait action's
+  (if `gait_control`) and the switch logit."""
+  if cfg.get("gait_control", False):
+    params = controller.with_gait_output(params)
+  return controller.with_switch_output(params, logit)
+
+
 def make_networks(system_env, walk_cfg, target_cfg) -> Networks:
   w = walk_cfg.ppo
   setup = networks.make_ppo_networks(
@@ -251,17 +269,18 @@ def make_networks(system_env, walk_cfg, target_cfg) -> Networks:
 
 def initial_params(cfg, nets: Networks, walk_params, key):
   """(normalizer, policy, value) of an untrained setup policy: the walk policy's normalizer; the
-  walk policy's params (or random ones) plus a switch output of bias `init_switch_prob`; a fresh
-  value network."""
+  walk policy's params (or random ones) plus a switch output of bias `init_switch_prob` (and the
+  gait action's, `gait_control`); a fresh value network."""
   walk_norm, walk_policy, _ = walk_params
   k_policy, k_value = jax.random.split(key)
   if cfg.init == "walk":
-    policy = walk_policy
+    policy = frozen_outputs(cfg, walk_policy, switch_logit(cfg.init_switch_prob))
   else:
     fresh = nets.setup.policy_network.init(k_policy)
     last = networks.output_layer(fresh)   # drop the switch column, then add it as for walk
-    policy = networks.with_output_layer(fresh, last["kernel"][:, :-1], last["bias"][:-1])
-  policy = controller.with_switch_output(policy, switch_logit(cfg.init_switch_prob))
+    policy = controller.with_switch_output(
+        networks.with_output_layer(fresh, last["kernel"][:, :-1], last["bias"][:-1]),
+        switch_logit(cfg.init_switch_prob))
   return walk_norm, policy, nets.setup.value_network.init(k_value)
 
 
@@ -277,8 +296,8 @@ def load_frozen(cfg):
   if target_cfg.env.terrain != cfg.terrain:
     raise ValueError(f"{cfg.target_checkpoint} is a target policy for {target_cfg.env.terrain!r}, "
                      f"not {cfg.terrain!r}")
-  frozen = Frozen(walk=(walk_params[0], controller.with_switch_output(walk_params[1])),
-                  target=(target_params[0], controller.with_switch_output(target_params[1])),
+  frozen = Frozen(walk=(walk_params[0], frozen_outputs(cfg, walk_params[1])),
+                  target=(target_params[0], frozen_outputs(cfg, target_params[1])),
                   target_value=(target_params[0], target_params[2]))
   return frozen, walk_params, walk_cfg, target_cfg, dict(walk=walk_manifest, target=target_manifest)
 
@@ -425,9 +444,9 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
 
 
 def training_env_config(cfg, walk_cfg, target_cfg) -> ml_collections.ConfigDict:
-  """The system env setup training runs in: evaluation's (system.env_config), but with the goal
+  """The system env setup training runs in: evaluation's (system_env_config), but with the goal
   ending an episode only if `ppo.end_on_goal`."""
-  env_cfg = system.env_config(walk_cfg, target_cfg)
+  env_cfg = system_env_config(cfg, walk_cfg, target_cfg)
   env_cfg.end_on_success = bool(cfg.ppo.end_on_goal)
   return env_cfg
 
@@ -452,7 +471,7 @@ def train(cfg: ml_collections.ConfigDict, out, resume: bool = False, progress: b
   if latest.exists() and not resume:
     raise FileExistsError(f"{out} already holds a run ({latest}); pass --resume or another --out")
   frozen, walk_params, walk_cfg, target_cfg, sources = load_frozen(cfg)
-  eval_env = env_lib.BipedEnv(system.env_config(walk_cfg, target_cfg))   # ends at the goal
+  eval_env = env_lib.BipedEnv(system_env_config(cfg, walk_cfg, target_cfg))   # ends at the goal
   system_env = env_lib.BipedEnv(training_env_config(cfg, walk_cfg, target_cfg))
   nets = make_networks(system_env, walk_cfg, target_cfg)
   gamma = float(target_cfg.ppo.discounting)      # the paper: the target's discount
@@ -559,7 +578,7 @@ def load(walk_checkpoint, target_checkpoint, setup_checkpoint):
     raise ValueError(f"{setup_checkpoint} holds a {cfg.get('kind', 'walk')} policy, not a setup policy")
   cfg.walk_checkpoint, cfg.target_checkpoint = str(walk_checkpoint), str(target_checkpoint)
   frozen, walk_params, walk_cfg, target_cfg, _ = load_frozen(cfg)
-  system_env = env_lib.BipedEnv(system.env_config(walk_cfg, target_cfg))
+  system_env = env_lib.BipedEnv(system_env_config(cfg, walk_cfg, target_cfg))
   nets = make_networks(system_env, walk_cfg, target_cfg)
   like = initial_params(cfg, nets, walk_params, jax.random.PRNGKey(0))
   normalizer, policy, _ = checkpoints.load(setup_checkpoint, like=like)

@@ -124,6 +124,36 @@ def test_bad_start_states_are_named(tmp_path):
     E.make(depth="off", start_states=str(tmp_path / "short.npz"), start_states_share=0.5)
 
 
+def test_gait_amplitude_action_scales_the_walk_gaits_swing():
+  """The extra action: a >= 0 keeps the gait (the same physics as without it), a = -1 the stance."""
+  from mjx_setup import reference
+  params = reference.default_params()
+  phase = jnp.asarray(0.3)   # mid-swing of the right leg
+  gait, still = reference.joint_targets(phase, params), reference.stance(params)
+  half = params.copy_and_resolve_references()
+  for key in ("hip_amplitude", "hip_lift", "swing_knee"):
+    half[key] *= 0.4
+  np.testing.assert_allclose(still + 0.4 * (gait - still), reference.joint_targets(phase, half), atol=1e-6)
+  assert float(jnp.max(jnp.abs(gait - still))) > 0.5      # the swing the residual cannot cancel
+
+  cfg = E.default_config()
+  cfg.actuation.mode, cfg.depth = "pd_residual", "off"
+  plain = E.BipedEnv(cfg)
+  cfg.gait_amplitude_action = True
+  gaited = E.BipedEnv(cfg)
+  assert (plain.action_size, gaited.action_size) == (12, 13)
+  key, residual = jax.random.PRNGKey(6), 0.3 * jnp.ones(12)
+  start = jax.jit(plain.reset)(key)
+  plain_q = jax.jit(plain.step)(start, residual).pipeline_state.data.qpos
+  step = jax.jit(gaited.step)
+  kept = step(start, jnp.append(residual, 0.5)).pipeline_state.data.qpos
+  stood = step(start, jnp.append(residual, -1.0)).pipeline_state.data.qpos
+  np.testing.assert_array_equal(np.asarray(kept), np.asarray(plain_q))
+  assert not np.allclose(np.asarray(stood), np.asarray(plain_q))
+  with pytest.raises(ValueError, match="'jump'"):
+    E.make(gait_amplitude_action=True, reference=dict(motion="jump", duration=1.6, time_scale=1.0))
+
+
 def test_contacts_flags_and_prev_contacts_when_standing(env, fns):
   state = fns["reset"](jax.random.PRNGKey(2))
   assert float(state.obs["state"][S["contacts"]].sum()) == 0.0   # placed 2 mm above the ground

@@ -64,6 +64,33 @@ def test_setup_policy_starts_as_the_walk_policy_and_does_not_switch(walk_params)
   np.testing.assert_allclose(np.asarray(fresh_out[:, -1]), np.asarray(setup_out[:, -1]), rtol=1e-6)
 
 
+def test_gait_control_adds_an_action_that_starts_at_the_walk_gait(walk_params):
+  plain, walk = walk_params
+  setup = networks.make_ppo_networks(OBS_SIZE, 13, running_statistics.normalize,
+                                     policy_hidden_layer_sizes=(16,), value_hidden_layer_sizes=(16,),
+                                     switch_output=True)
+  nets = setup_ppo.Networks(setup, None)
+  cfg = setup_ppo.run_config("jump")
+  cfg.gait_control = True
+  normalizer, policy, _ = setup_ppo.initial_params(cfg, nets, walk, jax.random.PRNGKey(2))
+  obs = random_obs(jax.random.PRNGKey(3), (32,))
+  dist = setup.parametric_action_distribution
+  out = setup.policy_network.apply(normalizer, policy, obs)
+  walk_mode = plain.parametric_action_distribution.mode(plain.policy_network.apply(walk[0], walk[1], obs))
+  mode = dist.mode(out[:, :-1])
+  np.testing.assert_array_equal(np.asarray(mode[:, :12]), np.asarray(walk_mode))
+  np.testing.assert_array_equal(np.asarray(mode[:, 12]), 0.0)    # g = 1: the walk gait
+  np.testing.assert_allclose(np.asarray(jax.nn.sigmoid(out[:, -1])), cfg.init_switch_prob, rtol=1e-4)
+  # Sampled, the gait action explores with std 0.3 (before the tanh).
+  scale = jax.nn.softplus(out[:, 25]) + networks.MIN_STD
+  np.testing.assert_allclose(np.asarray(scale), 0.3, rtol=1e-5)
+  # The frozen walk (and target) policies get the same columns, so the three roles stack.
+  frozen = (walk[0], setup_ppo.frozen_outputs(cfg, walk[1]))
+  stacked = controller.stack(frozen, (normalizer, policy), frozen)
+  outputs = controller.role_outputs(setup.policy_network.apply, stacked, obs)
+  np.testing.assert_array_equal(np.asarray(dist.mode(outputs[controller.DEFAULT, :, :-1])), np.asarray(mode))
+
+
 def test_reset_switch_prob_keeps_the_torques_and_sets_a_constant_switch_probability(walk_params):
   _, walk = walk_params
   nets = tiny_nets()
