@@ -11,7 +11,9 @@ Both compute the deterministic action of `networks.StateDepthMLP` + Brax's tanh-
     python -m mjx_setup.export --checkpoint assets/walk --out exported/walk
 
 writes policy.npz (weights and metadata) and policy.onnx (inputs "state" (N, 51) and "depth"
-(N, 48, 48, 1), output "action" (N, 12)). `NumpyPolicy` runs the .npz with NumPy alone.
+(N, 48, 48, 1), output "action" (N, action_size)). `NumpyPolicy` runs the .npz with NumPy alone.
+action_size is 12 (the motors) for walk and target policies; a setup policy trained with
+`gait_control` has a 13th, its gait amplitude, and its switch logit tau_phi is not exported.
 """
 from __future__ import annotations
 
@@ -49,7 +51,7 @@ def _swish(x):
 
 
 class NumpyPolicy:
-  """The exported policy in NumPy: `policy(state (N, 51), depth (N, 48, 48, 1)) -> (N, 12)`."""
+  """The exported policy in NumPy: `policy(state (N, 51), depth (N, 48, 48, 1)) -> (N, action_size)`."""
 
   def __init__(self, path):
     path = pathlib.Path(path)

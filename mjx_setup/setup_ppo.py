@@ -22,7 +22,8 @@ One iteration (`make_iteration`, PureJaxRL style):
 A training episode ends at a fall (or the goal, with `end_on_goal`), after `episode_length` steps,
 and, with `extend_until` "handback", where the target hands back to walk (`system.target_done`:
 tau_theta once the jump motion has run its course); the env then restarts from a start drawn this
-iteration from the paper's start distribution (walk acts until the oracle detects the block).
+iteration from the paper's start distribution (walk acts until the oracle detects the block), or
+a `start_states_share` of them from stored snapshots (run config `start_states`).
 """
 from __future__ import annotations
 
@@ -73,6 +74,12 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
       # One more action that scales the walk gait's swing (env `gait_amplitude_action`; at
       # initialisation the gait is unchanged). Off, the setup policy can only step in place.
       gait_control=False,
+      # Training only: a share of the training episodes starts from stored snapshots (env
+      # `start_states`), e.g. the setup policy's own stances moved to where the target succeeds
+      # from them (start_states.relocated), so it meets those states without first finding them.
+      # Evaluation always starts from the paper's distribution.
+      start_states="",            # .npz path(s), comma-separated; "" for none
+      start_states_share=0.0,     # in [0, 1]
       reward=setup_rewards.default_params(),
       ppo=ml_collections.ConfigDict(dict(
           num_timesteps=5_000_000,    # env steps (all roles)
@@ -445,9 +452,11 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
 
 def training_env_config(cfg, walk_cfg, target_cfg) -> ml_collections.ConfigDict:
   """The system env setup training runs in: evaluation's (system_env_config), but with the goal
-  ending an episode only if `ppo.end_on_goal`."""
+  ending an episode only if `ppo.end_on_goal`, and the run's `start_states` share of starts."""
   env_cfg = system_env_config(cfg, walk_cfg, target_cfg)
   env_cfg.end_on_success = bool(cfg.ppo.end_on_goal)
+  env_cfg.start_states = str(cfg.get("start_states", ""))
+  env_cfg.start_states_share = float(cfg.get("start_states_share", 0.0))
   return env_cfg
 
 

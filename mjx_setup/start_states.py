@@ -11,11 +11,19 @@ policy's (each a state it might have switched in; one it did switch in is the ta
 A snapshot is stored relative to its terrain: x from the artifact's start, z above the ground
 under the base. So it fits any terrain of the same kind (a single artifact; on a sequence, the
 first one).
+
+`relocated` moves snapshots to another distance before the artifact and heading (pose and motion
+otherwise kept): the setup policy's own stances placed where the target succeeds from them, as
+starts for the setup policy itself (setup run config `start_states`). From the command line:
+
+  python -m mjx_setup.start_states IN.npz OUT.npz --before 0.5 0.9 --yaw 0.3
 """
 from __future__ import annotations
 
+import argparse
 import os
 import pathlib
+import sys
 from typing import Any, NamedTuple
 
 import jax
@@ -79,20 +87,80 @@ def save(path, snapshots: Snapshots) -> pathlib.Path:
   return path
 
 
+def read(path) -> Snapshots:
+  """One .npz file's snapshots as NumPy arrays (unchecked shapes)."""
+  path = pathlib.Path(path)
+  if not path.is_file():
+    raise FileNotFoundError(f"start states file {str(path)!r} does not exist")
+  with np.load(path) as data:
+    if "qpos" not in data or "qvel" not in data:
+      raise ValueError(f"{path} has arrays {sorted(data)}, expected 'qpos' and 'qvel'")
+    return Snapshots(qpos=data["qpos"], qvel=data["qvel"])
+
+
 def load(paths: str, nq: int, nv: int) -> Snapshots:
   """Snapshots from one .npz path or several, comma-separated (concatenated), checked against the
   model's nq and nv, as jax arrays."""
   qpos, qvel = [], []
   for path in (pathlib.Path(p.strip()) for p in str(paths).split(",")):
-    if not path.is_file():
-      raise FileNotFoundError(f"start states file {str(path)!r} does not exist")
-    with np.load(path) as data:
-      if "qpos" not in data or "qvel" not in data:
-        raise ValueError(f"{path} has arrays {sorted(data)}, expected 'qpos' and 'qvel'")
-      q, v = data["qpos"], data["qvel"]
+    q, v = read(path)
     if q.ndim != 2 or q.shape[1] != nq or v.shape != (q.shape[0], nv) or not len(q):
       raise ValueError(f"{path} holds qpos {q.shape} and qvel {v.shape}; this model needs "
                        f"(N, {nq}) and (N, {nv}) with N >= 1")
     qpos.append(q)
     qvel.append(v)
   return Snapshots(qpos=jnp.asarray(np.concatenate(qpos)), qvel=jnp.asarray(np.concatenate(qvel)))
+
+
+def yaw_of(quat):
+  """Heading (rad) of MuJoCo quaternions (..., 4), (w, x, y, z)."""
+  w, x, y, z = (quat[..., i] for i in range(4))
+  return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def relocated(snapshots: Snapshots, seed: int, before: tuple, yaw: float) -> Snapshots:
+  """`snapshots` moved to a distance uniform in `before` = (near, far) m before the artifact's start
+  (base x) and turned about the vertical to a heading uniform in [-yaw, yaw] rad (0: facing the
+  artifact); the free joint's linear velocity (world frame) turns with it, everything else (height
+  above the ground, y, joint angles and velocities, body-frame angular velocity) is kept."""
+  near, far = (float(b) for b in before)
+  if not 0.0 <= near <= far:
+    raise ValueError(f"before must be (near, far) with 0 <= near <= far, got {tuple(before)}")
+  if not 0.0 <= yaw <= np.pi:
+    raise ValueError(f"yaw must be in [0, pi], got {yaw}")
+  qpos, qvel = np.array(snapshots.qpos, np.float64), np.array(snapshots.qvel, np.float64)
+  rng = np.random.default_rng(seed)
+  n = len(qpos)
+  turn = rng.uniform(-yaw, yaw, n) - yaw_of(qpos[:, 3:7])
+  c, s = np.cos(turn / 2), np.sin(turn / 2)     # q <- (c, 0, 0, s) * q
+  w, x, y, z = qpos[:, 3].copy(), qpos[:, 4].copy(), qpos[:, 5].copy(), qpos[:, 6].copy()
+  qpos[:, 3:7] = np.stack([c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w], axis=1)
+  ct, st = np.cos(turn), np.sin(turn)
+  vx, vy = qvel[:, 0].copy(), qvel[:, 1].copy()
+  qvel[:, 0], qvel[:, 1] = ct * vx - st * vy, st * vx + ct * vy
+  qpos[:, 0] = -rng.uniform(near, far, n)
+  return Snapshots(qpos=qpos.astype(np.float32), qvel=qvel.astype(np.float32))
+
+
+def main(argv=None):
+  p = argparse.ArgumentParser(prog="python -m mjx_setup.start_states",
+                              description="Write a copy of start states (eval.py --save-states) "
+                              "moved before the artifact and turned toward it (relocated).")
+  p.add_argument("source", help="the .npz of start states to move")
+  p.add_argument("out", help="the .npz to write")
+  p.add_argument("--before", type=float, nargs=2, default=(0.5, 0.9), metavar=("NEAR", "FAR"),
+                 help="distance range (m) before the artifact's start, base x (default 0.5 0.9)")
+  p.add_argument("--yaw", type=float, default=0.3,
+                 help="heading range (rad) either side of facing the artifact (default 0.3)")
+  p.add_argument("--seed", type=int, default=0, help="seed of the distances and headings")
+  args = p.parse_args(argv)
+  source = read(args.source)
+  out = save(args.out, relocated(source, args.seed, args.before, args.yaw))
+  print(f"wrote {out} ({len(source.qpos)} start states, {args.before[0]}-{args.before[1]} m before "
+        f"the artifact, heading within +-{args.yaw} rad)")
+  return 0
+
+
+if __name__ == "__main__":
+  from mjx_setup import cli
+  sys.exit(cli.run(main))

@@ -112,6 +112,45 @@ def test_select_keeps_the_roles_states_every_nth_step_while_running():
   assert picked.qvel.shape == (4, 2)
 
 
+def test_relocated_moves_and_turns_snapshots_keeping_pose_and_motion(tmp_path):
+  """Distance and heading drawn in the asked ranges; in the robot's heading frame the base velocity,
+  the tilt (the body's up axis) and everything else are as before."""
+  import mujoco
+  rng = np.random.default_rng(0)
+  n = 64
+  quat = rng.normal(size=(n, 4)) * np.array([1.0, 0.1, 0.1, 1.0])
+  quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+  qpos = np.concatenate([rng.normal(size=(n, 3)), quat, rng.normal(size=(n, 12))], axis=1)
+  qvel = rng.normal(size=(n, 18))
+  source = SS.save(tmp_path / "in.npz", SS.Snapshots(qpos, qvel))
+  out = tmp_path / "out.npz"
+  assert SS.main([str(source), str(out), "--before", "0.5", "0.9", "--yaw", "0.3", "--seed", "1"]) == 0
+  moved = SS.read(out)
+  assert np.all((-0.9 <= moved.qpos[:, 0]) & (moved.qpos[:, 0] <= -0.5))
+  yaw_old, yaw_new = SS.yaw_of(qpos[:, 3:7]), SS.yaw_of(moved.qpos[:, 3:7].astype(np.float64))
+  assert np.all(np.abs(yaw_new) <= 0.3 + 1e-5) and np.ptp(yaw_new) > 0.4
+  np.testing.assert_allclose(np.linalg.norm(moved.qpos[:, 3:7], axis=1), 1.0, atol=1e-6)
+  np.testing.assert_allclose(moved.qpos[:, 1:3], qpos[:, 1:3], atol=1e-6)
+  np.testing.assert_allclose(moved.qpos[:, 7:], qpos[:, 7:], atol=1e-6)
+  np.testing.assert_allclose(moved.qvel[:, 2:], qvel[:, 2:], atol=1e-6)
+
+  def heading_frame(v, yaw):   # world xy velocity seen from the robot's heading
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=1)
+  np.testing.assert_allclose(heading_frame(moved.qvel, yaw_new), heading_frame(qvel, yaw_old), atol=1e-5)
+
+  def up_axis(q):
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(q, np.float64))
+    return mat.reshape(3, 3)[:, 2]
+  for i in range(0, n, 8):
+    np.testing.assert_allclose(up_axis(moved.qpos[i, 3:7])[2], up_axis(qpos[i, 3:7])[2], atol=1e-5)
+  with pytest.raises(ValueError, match=r"before must be .*\(0.9, 0.5\)"):
+    SS.relocated(SS.Snapshots(qpos, qvel), 0, (0.9, 0.5), 0.3)
+  with pytest.raises(ValueError, match="yaw must be in"):
+    SS.relocated(SS.Snapshots(qpos, qvel), 0, (0.5, 0.9), -1.0)
+
+
 def test_bad_start_states_are_named(tmp_path):
   with pytest.raises(ValueError, match="start_states_share=0.5 needs config.start_states"):
     E.make(start_states_share=0.5)

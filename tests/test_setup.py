@@ -272,6 +272,11 @@ def test_setup_training_runs_past_the_goal_and_evaluation_ends_there(tmp_path):
   assert not setup_ppo.training_env_config(cfg, walk_cfg, target_cfg).end_on_success
   cfg.ppo.end_on_goal = True
   assert setup_ppo.training_env_config(cfg, walk_cfg, target_cfg).end_on_success
+  # Stored starts are for training only; evaluation keeps the paper's start distribution.
+  cfg.start_states, cfg.start_states_share = "a.npz,b.npz", 0.5
+  trained_in = setup_ppo.training_env_config(cfg, walk_cfg, target_cfg)
+  assert (trained_in.start_states, trained_in.start_states_share) == ("a.npz,b.npz", 0.5)
+  assert setup_ppo.system_env_config(cfg, walk_cfg, target_cfg).get("start_states_share", 0.0) == 0.0
   cfg.reward.extend_until = "never"
   with pytest.raises(ValueError, match="'never'"):
     setup_ppo.check_config(cfg)
