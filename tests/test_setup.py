@@ -340,3 +340,28 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
   assert (tmp / "results" / "single_jump.png").exists()
   with pytest.raises(ValueError, match="not a setup policy"):
     eval_cli.main(["single", "--terrain", "jump", "--checkpoint", str(tmp / "walk")])
+
+
+def test_probe_setup_reports_where_it_switched_and_what_awtv_paid(setup_run, capsys):
+  import importlib.util
+  import pathlib
+  _, out, _, _ = setup_run
+  path = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "probe_setup.py"
+  spec = importlib.util.spec_from_file_location("probe_setup", path)
+  probe = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(probe)
+  # A rule that fires at every setup step: every run switches at its first one.
+  assert probe.main([str(out / "latest"), "--mode", "rule", "--episodes", "2", "--horizon", "12",
+                     "--rule-min-setup-steps", "0", "--rule-far", "5", "--rule-speed", "100",
+                     "--training-env"]) == 0
+  report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+  assert report["mode"] == "rule" and report["episodes"] == 2
+  assert 0.0 <= report["success"] <= 100.0 and 0.0 <= report["fell"] <= 100.0
+  if report["switched"] > 0:
+    assert all(-0.5 < d < 5.0 for d in report["switch_m_before_block"])
+  for window in report["awtv_by_setup_step"].values():
+    assert np.isfinite(window["awtv"]) and window["abs_td"] >= 0.0
+  with pytest.raises(ValueError, match="gait_control"):
+    probe.main([str(out / "latest"), "--mode", "stand"])
+  with pytest.raises(ValueError, match="not a setup policy"):
+    probe.main([str(out.parent / "walk")])
