@@ -350,15 +350,19 @@ def test_probe_setup_reports_where_it_switched_and_what_awtv_paid(setup_run, cap
   spec = importlib.util.spec_from_file_location("probe_setup", path)
   probe = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(probe)
-  # A rule that fires at every setup step: every run switches at its first one.
+  # Standing starts 0.6-0.8 m out are detected at once, and a rule that fires at every setup step
+  # then switches there at the first step: where the runs start.
   assert probe.main([str(out / "latest"), "--mode", "rule", "--episodes", "2", "--horizon", "12",
-                     "--rule-min-setup-steps", "0", "--rule-far", "5", "--rule-speed", "100",
-                     "--training-env"]) == 0
+                     "--start-x", "0.6", "0.8", "--rule-min-setup-steps", "0", "--rule-far", "5",
+                     "--rule-speed", "100", "--training-env"]) == 0
   report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
   assert report["mode"] == "rule" and report["episodes"] == 2
+  assert report["switched"] == 100.0
+  assert all(0.59 < d < 0.81 for d in report["switch_m_before_block"])
   assert 0.0 <= report["success"] <= 100.0 and 0.0 <= report["fell"] <= 100.0
-  if report["switched"] > 0:
-    assert all(-0.5 < d < 5.0 for d in report["switch_m_before_block"])
+  extended = [report[k]["runs"] for k in ("extended_reward_succeeded", "extended_reward_failed")
+              if k in report]
+  assert sum(extended) == 2
   for window in report["awtv_by_setup_step"].values():
     assert np.isfinite(window["awtv"]) and window["abs_td"] >= 0.0
   with pytest.raises(ValueError, match="gait_control"):
