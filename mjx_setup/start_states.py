@@ -129,6 +129,10 @@ def relocated(snapshots: Snapshots, seed: int, before: tuple, yaw: float) -> Sna
   if not 0.0 <= yaw <= np.pi:
     raise ValueError(f"yaw must be in [0, pi], got {yaw}")
   qpos, qvel = np.array(snapshots.qpos, np.float64), np.array(snapshots.qvel, np.float64)
+  if qpos.ndim != 2 or qpos.shape[1] < 7 or qvel.ndim != 2 or qvel.shape[0] != len(qpos) \
+      or qvel.shape[1] < 6:
+    raise ValueError(f"snapshots of a free-floating base need qpos (N, >= 7) and qvel (N, >= 6), "
+                     f"got {qpos.shape} and {qvel.shape}")
   rng = np.random.default_rng(seed)
   n = len(qpos)
   turn = rng.uniform(-yaw, yaw, n) - yaw_of(qpos[:, 3:7])

@@ -149,6 +149,8 @@ def test_relocated_moves_and_turns_snapshots_keeping_pose_and_motion(tmp_path):
     SS.relocated(SS.Snapshots(qpos, qvel), 0, (0.9, 0.5), 0.3)
   with pytest.raises(ValueError, match="yaw must be in"):
     SS.relocated(SS.Snapshots(qpos, qvel), 0, (0.5, 0.9), -1.0)
+  with pytest.raises(ValueError, match=r"got \(64, 3\)"):
+    SS.relocated(SS.Snapshots(qpos[:, :3], qvel), 0, (0.5, 0.9), 0.3)
 
 
 def test_bad_start_states_are_named(tmp_path):
