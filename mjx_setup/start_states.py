@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_setup import controller
+from mjx_setup import robot_state
 from mjx_setup import terrain as terrain_lib
 
 
@@ -113,9 +114,8 @@ def load(paths: str, nq: int, nv: int) -> Snapshots:
 
 
 def yaw_of(quat):
-  """Heading (rad) of MuJoCo quaternions (..., 4), (w, x, y, z)."""
-  w, x, y, z = (quat[..., i] for i in range(4))
-  return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+  """Heading (rad) of MuJoCo quaternions (..., 4), (w, x, y, z): robot_state's ZYX yaw, batched."""
+  return robot_state.quat_to_euler(jnp.moveaxis(jnp.asarray(quat), -1, 0))[2]
 
 
 def relocated(snapshots: Snapshots, seed: int, before: tuple, yaw: float) -> Snapshots:
@@ -135,12 +135,12 @@ def relocated(snapshots: Snapshots, seed: int, before: tuple, yaw: float) -> Sna
                      f"got {qpos.shape} and {qvel.shape}")
   rng = np.random.default_rng(seed)
   n = len(qpos)
-  turn = rng.uniform(-yaw, yaw, n) - yaw_of(qpos[:, 3:7])
+  turn = rng.uniform(-yaw, yaw, n) - np.asarray(yaw_of(qpos[:, 3:7]), np.float64)
   c, s = np.cos(turn / 2), np.sin(turn / 2)     # q <- (c, 0, 0, s) * q
-  w, x, y, z = qpos[:, 3].copy(), qpos[:, 4].copy(), qpos[:, 5].copy(), qpos[:, 6].copy()
+  w, x, y, z = qpos[:, 3:7].T                   # (the right-hand sides are built before assigning)
   qpos[:, 3:7] = np.stack([c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w], axis=1)
   ct, st = np.cos(turn), np.sin(turn)
-  vx, vy = qvel[:, 0].copy(), qvel[:, 1].copy()
+  vx, vy = qvel[:, :2].T
   qvel[:, 0], qvel[:, 1] = ct * vx - st * vy, st * vx + ct * vy
   qpos[:, 0] = -rng.uniform(near, far, n)
   return Snapshots(qpos=qpos.astype(np.float32), qvel=qvel.astype(np.float32))

@@ -69,7 +69,7 @@ def main(argv=None):
   import jax.numpy as jnp
   import ml_collections
   import numpy as np
-  from mjx_setup import checkpoints, controller, evaluate, setup_ppo, setup_rewards, system
+  from mjx_setup import checkpoints, controller, evaluate, setup_ppo, setup_rewards, start_states, system
   from mjx_setup import env as env_lib
 
   if args.episodes < 1 or args.horizon < 2:
@@ -98,9 +98,6 @@ def main(argv=None):
   switch = system.switch_roles(env)
   n, h = args.episodes, args.horizon
 
-  def yaw_of(q):
-    return jnp.arctan2(2 * (q[:, 3] * q[:, 6] + q[:, 4] * q[:, 5]), 1 - 2 * (q[:, 5] ** 2 + q[:, 6] ** 2))
-
   def act(policies, state, key):
     outputs = controller.role_outputs(setup.apply_fn, policies, state.obs)
     sim = state.pipeline_state
@@ -113,7 +110,7 @@ def main(argv=None):
       speed = jnp.abs(qvel[:, 0]) if args.rule_vx else jnp.linalg.norm(qvel[:, :2], axis=1)
       fire = ((state.info["setup_steps"] >= args.rule_min_setup_steps) & (d >= args.rule_near)
               & (d <= args.rule_far) & (speed < args.rule_speed)
-              & (jnp.abs(yaw_of(qpos)) < args.rule_yaw))
+              & (jnp.abs(start_states.yaw_of(qpos[:, 3:7])) < args.rule_yaw))
       logit = jnp.where(fire, 1.0, -1.0)
     setup_out = outputs[controller.SETUP]
     state = switch(state, logit)
@@ -131,7 +128,8 @@ def main(argv=None):
     return dict(value=target_value(*frozen.target_value, state.obs),
                 target_reward=state.metrics["target_reward"],    # of the step into this state
                 d=sim.terrain.artifact_start[:, 0] - sim.data.qpos[:, 0],
-                yaw=yaw_of(sim.data.qpos), speed=jnp.linalg.norm(sim.data.qvel[:, :2], axis=1),
+                yaw=start_states.yaw_of(sim.data.qpos[:, 3:7]),
+                speed=jnp.linalg.norm(sim.data.qvel[:, :2], axis=1),
                 role=state.info["role"], p_switch=state.info["p_switch"],
                 gait_scale=state.info["gait_scale"])
 
