@@ -55,6 +55,18 @@ from mjx_setup import terrain as terrain_lib
 
 PHYSICS_DT = 1.0 / 120.0
 DEPTH_EVERY = 6   # physics steps per depth frame: 120 Hz / 20 Hz
+GAIT_ACTION_SCALES = ("swing", "swing_and_residual")   # config.gait_action_scales
+
+
+def gait_scaled(action, ref_joints, stance, walking, scale_residual: bool):
+  """(residual, reference joints) under the gait action action[-1] = a: g = 1 + min(a, 0) scales
+  the walk gait's swing about `stance` (and the residual action[:-1] if `scale_residual`) while
+  `walking` (the default or setup policy acts; the target's motion is its own)."""
+  residual, gait = action[:-1], 1.0 + jnp.minimum(action[-1], 0.0)
+  ref_joints = jnp.where(walking, stance + gait * (ref_joints - stance), ref_joints)
+  if scale_residual:
+    residual = jnp.where(walking, gait * residual, residual)
+  return residual, ref_joints
 
 
 def default_config() -> ml_collections.ConfigDict:
@@ -94,6 +106,11 @@ def default_config() -> ml_collections.ConfigDict:
       # cancel the gait's 0.7 rad knee swing, so without it a policy that starts from the walk
       # policy can only step in place, never stand still.
       gait_amplitude_action=False,
+      # What g scales: "swing" (the gait's swing only) or "swing_and_residual" (the policy's
+      # residual too, so g blends the walk policy's motion with a PD hold of the stance: a walk-
+      # initialised policy's residual keeps it walking on a stance reference, README "Setup
+      # policies", session 19).
+      gait_action_scales="swing",
   ))
 
 
@@ -121,6 +138,9 @@ def _check_config(config):
   rewards_lib.get(config.reward.name)
   actuation_lib.check(config.actuation)
   reference_lib.motion(config.reference)
+  scales = config.get("gait_action_scales", "swing")
+  if scales not in GAIT_ACTION_SCALES:
+    raise ValueError(f"unknown config.gait_action_scales {scales!r}; expected one of {GAIT_ACTION_SCALES}")
   if config.get("gait_amplitude_action", False) and config.reference.get("motion", "walk") != "walk":
     raise ValueError(f"config.gait_amplitude_action scales the walk gait; the expert motion is "
                      f"{config.reference.motion!r}")
@@ -161,6 +181,7 @@ class BipedEnv(Env):
     self._success = config.get("success", "goal")
     self._gait_action = bool(config.get("gait_amplitude_action", False))
     self._stance = reference_lib.stance(config.reference) if self._gait_action else None
+    self._gait_scales_residual = config.get("gait_action_scales", "swing") == "swing_and_residual"
     data = mujoco.MjData(self.mj_model)
     self._data0 = mjx.put_data(self.mj_model, data)
     self._start_states = (start_states_lib.load(config.start_states, self.mj_model.nq, self.mj_model.nv)
@@ -261,9 +282,8 @@ class BipedEnv(Env):
     role = state.info.get("role", controller_lib.DEFAULT)
     ref_joints, ref_height, ref_speed, above_terrain = self._expert(sim.phase, role)
     if self._gait_action:
-      action, gait = action[:-1], 1.0 + jnp.minimum(action[-1], 0.0)
-      ref_joints = jnp.where(role == controller_lib.TARGET, ref_joints,
-                             self._stance + gait * (ref_joints - self._stance))
+      action, ref_joints = gait_scaled(action, ref_joints, self._stance, role != controller_lib.TARGET,
+                                       self._gait_scales_residual)
     # The gait's base height is above the terrain under the robot; the jump's above the start ground.
     ground_z = jnp.where(above_terrain,
                          sim.data.qpos[2] - state.obs["state"][robot_state.SLICES["height"]], 0.0)

@@ -74,6 +74,9 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
       # One more action that scales the walk gait's swing (env `gait_amplitude_action`; at
       # initialisation the gait is unchanged). Off, the setup policy can only step in place.
       gait_control=False,
+      # What it scales (env `gait_action_scales`): "swing", or "swing_and_residual", which blends
+      # the walk policy's motion (g = 1) with a PD hold of the stance (g = 0).
+      gait_scales="swing",
       # Training only: a share of the training episodes starts from stored snapshots (env
       # `start_states`), e.g. the setup policy's own stances moved to where the target succeeds
       # from them (start_states.relocated), so it meets those states without first finding them.
@@ -248,9 +251,11 @@ def loss(params: brax_losses.PPONetworkParams, normalizer, batch: Batch, key, ne
 
 
 def system_env_config(cfg, walk_cfg, target_cfg) -> ml_collections.ConfigDict:
-  """The setup policy's system env: system.env_config with its gait action if `gait_control`."""
+  """The setup policy's system env: system.env_config with its gait action if `gait_control`
+  (scaling what `gait_scales` names)."""
   env_cfg = system.env_config(walk_cfg, target_cfg)
   env_cfg.gait_amplitude_action = bool(cfg.get("gait_control", False))
+  env_cfg.gait_action_scales = cfg.get("gait_scales", "swing")
   return env_cfg
 
 

@@ -60,6 +60,11 @@ def parse_args(argv=None):
   p.add_argument("--rule-yaw", type=float, default=3.2, help="rule: |yaw| below this (rad)")
   p.add_argument("--rule-min-setup-steps", type=int, default=20,
                  help="rule: setup steps before the rule may fire")
+  p.add_argument("--gait-ramp", type=float, nargs=2, default=None, metavar=("FROM", "TO"),
+                 help="override the setup policy's gait action: full gait farther than FROM m "
+                      "before the block, the stance nearer than TO, linear between (a designed "
+                      "stop, to see whether shortening the gait could bring the robot still; "
+                      "needs a gait-control setup policy)")
   return p.parse_args(argv)
 
 
@@ -79,8 +84,10 @@ def main(argv=None):
     raise ValueError(f"{args.checkpoint} holds a {cfg.get('kind', 'walk')} policy, not a setup policy")
   if args.target_checkpoint:
     cfg.target_checkpoint = args.target_checkpoint
-  if args.mode == "stand" and not cfg.get("gait_control", False):
-    raise ValueError("--mode stand needs a setup policy trained with gait_control")
+  if (args.mode == "stand" or args.gait_ramp) and not cfg.get("gait_control", False):
+    raise ValueError("--mode stand and --gait-ramp need a setup policy trained with gait_control")
+  if args.gait_ramp and not args.gait_ramp[0] > args.gait_ramp[1]:
+    raise ValueError(f"--gait-ramp FROM TO needs FROM > TO, got {args.gait_ramp}")
   setup, _ = setup_ppo.load(cfg.walk_checkpoint, cfg.target_checkpoint, args.checkpoint)
   frozen, _, walk_cfg, target_cfg, _ = setup_ppo.load_frozen(cfg)
   env_cfg = (setup_ppo.training_env_config if args.training_env else setup_ppo.system_env_config)(
@@ -116,9 +123,14 @@ def main(argv=None):
     state = switch(state, logit)
     role = state.info["role"]
     action = setup.distribution.mode(controller.select(outputs, role)[:, :-1])
+    gait = jnp.tanh(setup_out[:, env.mj_model.nu]) if env.action_size > env.mj_model.nu else 0.0 * logit
     if args.mode == "stand":
       action = jnp.zeros_like(action).at[:, -1].set(-1.0)
-    gait = jnp.tanh(setup_out[:, env.mj_model.nu]) if env.action_size > env.mj_model.nu else 0.0 * logit
+    if args.gait_ramp:
+      far, near = args.gait_ramp
+      d = sim.terrain.artifact_start[:, 0] - qpos[:, 0]
+      gait = jnp.clip((d - near) / (far - near), 0.0, 1.0) - 1.0
+      action = action.at[:, -1].set(jnp.where(role == controller.SETUP, gait, action[:, -1]))
     info = {**state.info, "setup_steps": state.info["setup_steps"] + (role == controller.SETUP),
             "p_switch": jax.nn.sigmoid(setup_out[:, -1]), "gait_scale": 1.0 + jnp.minimum(gait, 0.0)}
     return action, state.replace(info=info)

@@ -195,6 +195,28 @@ def test_gait_amplitude_action_scales_the_walk_gaits_swing():
     E.make(gait_amplitude_action=True, reference=dict(motion="jump", duration=1.6, time_scale=1.0))
 
 
+def test_gait_action_scaling_the_residual_blends_the_walk_with_a_stance_hold():
+  """gait_action_scales="swing_and_residual": g = 0 gives the stance with no residual whatever the
+  policy's residual (a PD hold); a >= 0 the walk policy's residual and gait exactly; the target's
+  action and motion are never scaled."""
+  from mjx_setup import reference
+  params = reference.default_params()
+  gait, still = reference.joint_targets(jnp.asarray(0.3), params), reference.stance(params)
+  residual = jnp.linspace(-0.8, 0.8, 12)
+  for a, walking, want_residual, want_ref in ((-1.0, True, 0.0 * residual, still),
+                                              (0.4, True, residual, gait),
+                                              (-1.0, False, residual, gait)):
+    got_residual, got_ref = E.gait_scaled(jnp.append(residual, a), gait, still, jnp.asarray(walking), True)
+    np.testing.assert_array_equal(np.asarray(got_residual), np.asarray(want_residual))
+    np.testing.assert_allclose(np.asarray(got_ref), np.asarray(want_ref), atol=1e-6)
+  half_residual, half_ref = E.gait_scaled(jnp.append(residual, -0.5), gait, still, jnp.asarray(True), True)
+  np.testing.assert_allclose(np.asarray(half_residual), 0.5 * np.asarray(residual), atol=1e-7)
+  kept_residual, _ = E.gait_scaled(jnp.append(residual, -1.0), gait, still, jnp.asarray(True), False)
+  np.testing.assert_array_equal(np.asarray(kept_residual), np.asarray(residual))   # "swing"
+  with pytest.raises(ValueError, match="'stride'"):
+    E.make(gait_amplitude_action=True, gait_action_scales="stride")
+
+
 def test_contacts_flags_and_prev_contacts_when_standing(env, fns):
   state = fns["reset"](jax.random.PRNGKey(2))
   assert float(state.obs["state"][S["contacts"]].sum()) == 0.0   # placed 2 mm above the ground
