@@ -118,6 +118,8 @@ def check_config(cfg) -> None:
   if cfg.init not in ("walk", "random"):
     raise ValueError(f"init must be 'walk' or 'random', got {cfg.init!r}")
   check_switch_prob(cfg.init_switch_prob, "init_switch_prob")
+  if cfg.get("gait_scales", "swing") not in env_lib.GAIT_ACTION_SCALES:
+    raise ValueError(f"gait_scales must be one of {env_lib.GAIT_ACTION_SCALES}, got {cfg.gait_scales!r}")
   p = cfg.ppo
   system.role_indices(p.eval_sampled_roles)
   if p.num_envs % p.num_minibatches:

@@ -19,9 +19,9 @@ distances), in which the switch comes from --mode:
           gait's stance; needs a gait-control setup policy)
 Prints one JSON line: success / fell / switched, where it switched, the setup steps' distance,
 |yaw| and base speed over the last third of the horizon (25/50/75%), the gait scale and switch
-probability the policy outputs, AWTV per setup step by time window with the target's value and
-|TD error| there, and the extended reward (AWTV summed from the switch on) of successful and
-failed switches.
+probability the policy outputs, AWTV per setup step by time window with the target's value,
+|TD error|, distance, speed and gait scale there, and the extended reward (AWTV summed from the
+switch on) of successful and failed switches.
 """
 from __future__ import annotations
 
@@ -187,7 +187,8 @@ def main(argv=None):
           awtv=round(float(awtv[mask].mean()), 3), value=round(float(value[mask].mean()), 1),
           abs_td=round(float(np.abs(td[mask]).mean()), 2),
           m_before_block=round(float(np.median(rec["d"][:-1][mask])), 2),
-          speed=round(float(np.median(rec["speed"][:-1][mask])), 2))
+          speed=round(float(np.median(rec["speed"][:-1][mask])), 2),
+          gait_scale=round(float(np.median(rec["gait_scale"][:-1][mask])), 2))
   out["awtv_by_setup_step"] = windows
   first_target = np.argmax(rec["role"] == controller.TARGET, axis=0)
   extended = np.array([awtv[t:, i].sum() for i, t in enumerate(first_target)])

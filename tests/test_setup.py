@@ -277,6 +277,15 @@ def test_setup_training_runs_past_the_goal_and_evaluation_ends_there(tmp_path):
   trained_in = setup_ppo.training_env_config(cfg, walk_cfg, target_cfg)
   assert (trained_in.start_states, trained_in.start_states_share) == ("a.npz,b.npz", 0.5)
   assert setup_ppo.system_env_config(cfg, walk_cfg, target_cfg).get("start_states_share", 0.0) == 0.0
+  # The gait action and what it scales reach both envs (training and evaluation act alike).
+  cfg.gait_control, cfg.gait_scales = True, "swing_and_residual"
+  for env_cfg in (setup_ppo.training_env_config(cfg, walk_cfg, target_cfg),
+                  setup_ppo.system_env_config(cfg, walk_cfg, target_cfg)):
+    assert (env_cfg.gait_amplitude_action, env_cfg.gait_action_scales) == (True, "swing_and_residual")
+  cfg.gait_scales = "stride"
+  with pytest.raises(ValueError, match="'stride'"):
+    setup_ppo.check_config(cfg)
+  cfg.gait_scales = "swing"
   cfg.reward.extend_until = "never"
   with pytest.raises(ValueError, match="'never'"):
     setup_ppo.check_config(cfg)
