@@ -65,6 +65,10 @@ def parse_args(argv=None):
                  help="setup: give the setup policy one more action that scales the walk gait's "
                       "swing (0: stand in the stance pose), so it can stop and stand, not only step "
                       "in place (starts as the walk gait: the walk policy's behaviour is kept)")
+  p.add_argument("--gait-scales", default=None, choices=("swing", "swing_and_residual"),
+                 help="setup, with --gait-control: what the gait action g scales: the gait's swing "
+                      "(default), or the swing and the policy's residual, so that g blends the "
+                      "walk policy (g = 1) with a PD hold of the stance (g = 0)")
   p.add_argument("--no-extended-reward", action="store_true",
                  help="setup: do not add the reward after the switch to the switching step (ablation)")
   p.add_argument("--extend-until", default=None, choices=("episode", "handback"),
@@ -106,6 +110,8 @@ def setup_config(args):
     cfg.init = "random"
   if args.gait_control:
     cfg.gait_control = True
+  if args.gait_scales is not None:
+    cfg.gait_scales = args.gait_scales
   if args.no_extended_reward:
     cfg.reward.extended = False
   if args.extend_until is not None:
@@ -122,7 +128,7 @@ def main(argv=None):
     raise ValueError(f"{args.kind} needs --terrain (one of: {', '.join(training.TARGET_TERRAINS)})")
   if args.kind != "setup":
     for flag in ("walk_checkpoint", "target_checkpoint", "reward", "no_init", "gait_control",
-                 "no_extended_reward", "extend_until", "reset_switch_prob"):
+                 "gait_scales", "no_extended_reward", "extend_until", "reset_switch_prob"):
       if getattr(args, flag) not in (None, False):
         raise ValueError(f"--{flag.replace('_', '-')} applies to setup only")
   if args.kind == "setup":

@@ -120,6 +120,8 @@ def check_config(cfg) -> None:
   check_switch_prob(cfg.init_switch_prob, "init_switch_prob")
   if cfg.get("gait_scales", "swing") not in env_lib.GAIT_ACTION_SCALES:
     raise ValueError(f"gait_scales must be one of {env_lib.GAIT_ACTION_SCALES}, got {cfg.gait_scales!r}")
+  if cfg.get("gait_scales", "swing") != "swing" and not cfg.get("gait_control", False):
+    raise ValueError(f"gait_scales={cfg.gait_scales!r} scales the gait action: it needs gait_control")
   p = cfg.ppo
   system.role_indices(p.eval_sampled_roles)
   if p.num_envs % p.num_minibatches:

@@ -285,6 +285,9 @@ def test_setup_training_runs_past_the_goal_and_evaluation_ends_there(tmp_path):
   cfg.gait_scales = "stride"
   with pytest.raises(ValueError, match="'stride'"):
     setup_ppo.check_config(cfg)
+  cfg.gait_control, cfg.gait_scales = False, "swing_and_residual"
+  with pytest.raises(ValueError, match="needs gait_control"):
+    setup_ppo.check_config(cfg)
   cfg.gait_scales = "swing"
   cfg.reward.extend_until = "never"
   with pytest.raises(ValueError, match="'never'"):
