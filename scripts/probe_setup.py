@@ -1,6 +1,6 @@
 """Probe a setup policy: where it goes, what AWTV pays it there, and what a switch rule would give.
 
-  python scripts/probe_setup.py assets/setup_jump_in_progress/latest --mode never
+  python scripts/probe_setup.py assets/setup_jump_in_progress/best --mode never
   python scripts/probe_setup.py runs/setup_basin1/latest --mode rule --episodes 100 --horizon 1200
   python scripts/probe_setup.py runs/setup_basin1/latest --mode never \\
       --start-states runs/states/gait1_at_0.5-0.9.npz --horizon 300

@@ -209,7 +209,7 @@ def test_gait_action_scaling_the_residual_blends_the_walk_with_a_stance_hold():
     got_residual, got_ref = E.gait_scaled(jnp.append(residual, a), gait, still, jnp.asarray(walking), True)
     np.testing.assert_array_equal(np.asarray(got_residual), np.asarray(want_residual))
     np.testing.assert_allclose(np.asarray(got_ref), np.asarray(want_ref), atol=1e-6)
-  half_residual, half_ref = E.gait_scaled(jnp.append(residual, -0.5), gait, still, jnp.asarray(True), True)
+  half_residual, _ = E.gait_scaled(jnp.append(residual, -0.5), gait, still, jnp.asarray(True), True)
   np.testing.assert_allclose(np.asarray(half_residual), 0.5 * np.asarray(residual), atol=1e-7)
   kept_residual, _ = E.gait_scaled(jnp.append(residual, -1.0), gait, still, jnp.asarray(True), False)
   np.testing.assert_array_equal(np.asarray(kept_residual), np.asarray(residual))   # "swing"
