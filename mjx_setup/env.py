@@ -58,11 +58,21 @@ DEPTH_EVERY = 6   # physics steps per depth frame: 120 Hz / 20 Hz
 GAIT_ACTION_SCALES = ("swing", "swing_and_residual")   # config.gait_action_scales
 
 
+def check_gait_action_scales(scales, key: str = "config.gait_action_scales") -> None:
+  if scales not in GAIT_ACTION_SCALES:
+    raise ValueError(f"unknown {key} {scales!r}; expected one of {GAIT_ACTION_SCALES}")
+
+
+def gait_scale(a):
+  """The gait scale g = 1 + min(a, 0) of the gait action a in [-1, 1] (a >= 0: the full gait)."""
+  return 1.0 + jnp.minimum(a, 0.0)
+
+
 def gait_scaled(action, ref_joints, stance, walking, scale_residual: bool):
-  """(residual, reference joints) under the gait action action[-1] = a: g = 1 + min(a, 0) scales
-  the walk gait's swing about `stance` (and the residual action[:-1] if `scale_residual`) while
+  """(residual, reference joints) under the gait action action[-1]: its gait_scale g scales the
+  walk gait's swing about `stance` (and the residual action[:-1] if `scale_residual`) while
   `walking` (the default or setup policy acts; the target's motion is its own)."""
-  residual, gait = action[:-1], 1.0 + jnp.minimum(action[-1], 0.0)
+  residual, gait = action[:-1], gait_scale(action[-1])
   ref_joints = jnp.where(walking, stance + gait * (ref_joints - stance), ref_joints)
   if scale_residual:
     residual = jnp.where(walking, gait * residual, residual)
@@ -138,9 +148,7 @@ def _check_config(config):
   rewards_lib.get(config.reward.name)
   actuation_lib.check(config.actuation)
   reference_lib.motion(config.reference)
-  scales = config.get("gait_action_scales", "swing")
-  if scales not in GAIT_ACTION_SCALES:
-    raise ValueError(f"unknown config.gait_action_scales {scales!r}; expected one of {GAIT_ACTION_SCALES}")
+  check_gait_action_scales(config.get("gait_action_scales", "swing"))
   if config.get("gait_amplitude_action", False) and config.reference.get("motion", "walk") != "walk":
     raise ValueError(f"config.gait_amplitude_action scales the walk gait; the expert motion is "
                      f"{config.reference.motion!r}")

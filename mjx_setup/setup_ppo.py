@@ -118,8 +118,7 @@ def check_config(cfg) -> None:
   if cfg.init not in ("walk", "random"):
     raise ValueError(f"init must be 'walk' or 'random', got {cfg.init!r}")
   check_switch_prob(cfg.init_switch_prob, "init_switch_prob")
-  if cfg.get("gait_scales", "swing") not in env_lib.GAIT_ACTION_SCALES:
-    raise ValueError(f"gait_scales must be one of {env_lib.GAIT_ACTION_SCALES}, got {cfg.gait_scales!r}")
+  env_lib.check_gait_action_scales(cfg.get("gait_scales", "swing"), "gait_scales")
   if cfg.get("gait_scales", "swing") != "swing" and not cfg.get("gait_control", False):
     raise ValueError(f"gait_scales={cfg.gait_scales!r} scales the gait action: it needs gait_control")
   p = cfg.ppo

@@ -109,11 +109,11 @@ def main(argv=None):
     outputs = controller.role_outputs(setup.apply_fn, policies, state.obs)
     sim = state.pipeline_state
     qpos, qvel = sim.data.qpos, sim.data.qvel
+    d = sim.terrain.artifact_start[:, 0] - qpos[:, 0]
     logit = outputs[controller.SETUP, :, -1]
     if args.mode in ("never", "stand"):
       logit = -jnp.ones_like(logit)
     elif args.mode == "rule":
-      d = sim.terrain.artifact_start[:, 0] - qpos[:, 0]
       speed = jnp.abs(qvel[:, 0]) if args.rule_vx else jnp.linalg.norm(qvel[:, :2], axis=1)
       fire = ((state.info["setup_steps"] >= args.rule_min_setup_steps) & (d >= args.rule_near)
               & (d <= args.rule_far) & (speed < args.rule_speed)
@@ -128,11 +128,10 @@ def main(argv=None):
       action = jnp.zeros_like(action).at[:, -1].set(-1.0)
     if args.gait_ramp:
       far, near = args.gait_ramp
-      d = sim.terrain.artifact_start[:, 0] - qpos[:, 0]
       gait = jnp.clip((d - near) / (far - near), 0.0, 1.0) - 1.0
       action = action.at[:, -1].set(jnp.where(role == controller.SETUP, gait, action[:, -1]))
     info = {**state.info, "setup_steps": state.info["setup_steps"] + (role == controller.SETUP),
-            "p_switch": jax.nn.sigmoid(setup_out[:, -1]), "gait_scale": 1.0 + jnp.minimum(gait, 0.0)}
+            "p_switch": jax.nn.sigmoid(setup_out[:, -1]), "gait_scale": env_lib.gait_scale(gait)}
     return action, state.replace(info=info)
 
   def record(state):
