@@ -62,7 +62,8 @@ def parse_args(argv=None):
                  help="single: the target policy (default: the setup run's)")
   p.add_argument("--sampled-roles", default="",
                  help="single: comma-separated roles that sample their actions instead of taking "
-                      "the mean (walk, setup, target; a sampled setup policy samples its switch too)")
+                      "the mean (walk, setup, target; a sampled setup policy samples its switch too), "
+                      "or 'switch': the setup policy's switch bit alone, its torques the mean")
   p.add_argument("--out", type=pathlib.Path, default=None,
                  help="single: directory for the results table (default: the checkpoint's run directory)")
   p.add_argument("--value-check", action="store_true",
@@ -174,7 +175,7 @@ def single(args):
   """eval.py single: No Setup Policy and Setup Policy on the same starts (see the docstring)."""
   import jax
   import numpy as np
-  from mjx_setup import checkpoints, controller, results, setup_ppo, start_states, system
+  from mjx_setup import checkpoints, results, setup_ppo, start_states, system
   if args.stochastic or args.value_check or args.assist:
     raise ValueError("--stochastic, --value-check and --assist do not apply to single")
   if args.save_states_every < 1:
@@ -215,7 +216,7 @@ def single(args):
   report = {**rows, "checkpoint": str(checkpoint), "walk_checkpoint": str(walk),
             "target_checkpoint": str(target), "env_steps": manifest.get("env_steps"),
             "terrain": args.terrain, "seed": args.seed, "horizon": horizon,
-            "sampled_roles": [controller.ROLES[r] for r in sampled]}
+            "sampled_roles": [system.SAMPLED_NAMES[r] for r in sampled]}
   if args.record:
     checkpoints.record(checkpoint, "evaluation_single", report)
   if args.json:

@@ -68,8 +68,9 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
       # the sampled system starts as "No Setup" (a switch within ~2 steps of detection: 15%
       # success), and from standing starts 0.5-0.7 m before the block (9% of the paper's) it
       # switches at once, where the target succeeds in 80% of runs. At 1% and 5% a step the
-      # switches came while walking, 0.6-1.0 m out, where almost none succeed, and runs learned
-      # never to switch (README, "Setup policies").
+      # switches came while walking, 0.6-1.0 m out, where almost none succeeded with the target of
+      # then, and runs learned never to switch; the robust target succeeds in 41-44% of runs
+      # switched from walking 0.85-1.0 m out (scripts/switch_distance.py; README, "Setup policies").
       init_switch_prob=0.4,
       # One more action that scales the walk gait's swing (env `gait_amplitude_action`; at
       # initialisation the gait is unchanged). Off, the setup policy can only step in place.

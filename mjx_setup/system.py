@@ -67,18 +67,26 @@ class Setup(NamedTuple):
   policies: controller.Policies
   apply_fn: object
   distribution: object      # Brax's tanh-normal over the raw outputs (mode, sample)
-  sampled: tuple = ()       # roles (controller.DEFAULT, ...) that sample instead of the mean
+  sampled: tuple = ()       # roles (controller.DEFAULT, ...) that sample instead of the mean, or
+                            # SWITCH (the setup policy's switch bit alone)
+
+
+# What may sample besides the roles: the setup policy's switch bit alone, its torques the mean (a
+# setup policy whose switch is a per-step hazard below 1/2 never switches under its mean).
+SWITCH = len(controller.ROLES)
+SAMPLED_NAMES = (*controller.ROLES, "switch")
 
 
 def role_indices(names) -> tuple:
-  """Role indices of role names ("default"/"walk", "setup", "target"), checked."""
+  """Indices of what samples: role names ("default"/"walk", "setup", "target") or "switch" (see
+  SWITCH), checked."""
   aliases = {"walk": "default"}
   out = []
   for name in names:
     name = aliases.get(name, name)
-    if name not in controller.ROLES:
-      raise ValueError(f"unknown role {name!r}; expected some of {controller.ROLES} (or 'walk')")
-    out.append(controller.ROLES.index(name))
+    if name not in SAMPLED_NAMES:
+      raise ValueError(f"unknown role {name!r}; expected some of {SAMPLED_NAMES} (or 'walk')")
+    out.append(SAMPLED_NAMES.index(name))
   return tuple(out)
 
 
@@ -137,15 +145,17 @@ def policy_act(env: env_lib.BipedEnv, apply_fn, distribution, sampled: tuple = (
   """`act(policies, state, key) -> (action, state)` for evaluate.make_run: every role's network on
   the batch, the controller's role step on the setup policy's switch logit, and each env's action
   by masked selection (the policies are an argument: one compile serves any params). Actions are
-  the mean, except for the `sampled` roles (a sampled setup policy also samples its switch bit)."""
+  the mean, except for the `sampled` roles (a sampled setup policy also samples its switch bit; SWITCH
+  samples that bit alone)."""
   switch = switch_roles(env)
-  sampled = tuple(sampled)
+  sample_switch = controller.SETUP in sampled or SWITCH in sampled
+  sampled = tuple(r for r in sampled if r != SWITCH)   # the roles whose torques sample
 
   def step(policies, state, key):
     k_action, k_switch = jax.random.split(key)
     outputs = controller.role_outputs(apply_fn, policies, state.obs)   # (3, B, n + 1)
     logit = outputs[controller.SETUP, :, -1]
-    if controller.SETUP in sampled:
+    if sample_switch:
       logit = jnp.where(jax.random.bernoulli(k_switch, jax.nn.sigmoid(logit)), 1.0, -1.0)
     state = switch(state, logit)
     role = state.info["role"]

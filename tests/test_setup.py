@@ -354,14 +354,20 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
     eval_cli.main(["single", "--terrain", "jump", "--checkpoint", str(tmp / "walk")])
 
 
-def test_probe_setup_reports_where_it_switched_and_what_awtv_paid(setup_run, capsys):
+def load_script(name):
+  """scripts/<name>.py as a module (scripts/ is not a package)."""
   import importlib.util
   import pathlib
+  path = pathlib.Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+  spec = importlib.util.spec_from_file_location(name, path)
+  module = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(module)
+  return module
+
+
+def test_probe_setup_reports_where_it_switched_and_what_awtv_paid(setup_run, capsys):
   _, out, _, _ = setup_run
-  path = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "probe_setup.py"
-  spec = importlib.util.spec_from_file_location("probe_setup", path)
-  probe = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(probe)
+  probe = load_script("probe_setup")
   # Standing starts 0.6-0.8 m out are detected at once, and a rule that fires at every setup step
   # then switches there at the first step: where the runs start.
   assert probe.main([str(out / "latest"), "--mode", "rule", "--episodes", "2", "--horizon", "12",
@@ -381,3 +387,19 @@ def test_probe_setup_reports_where_it_switched_and_what_awtv_paid(setup_run, cap
     probe.main([str(out / "latest"), "--mode", "stand"])
   with pytest.raises(ValueError, match="not a setup policy"):
     probe.main([str(out.parent / "walk")])
+
+
+def test_switch_distance_hands_over_where_the_detection_distance_says(setup_run, capsys):
+  _, _, _, tmp = setup_run
+  sweep = load_script("switch_distance")
+  sweep.main(["--walk-checkpoint", str(tmp / "walk"), "--target-checkpoint", str(tmp / "target"),
+              "--distances", "5", "0.01", "--episodes", "2", "--horizon", "12",
+              "--out", str(tmp / "sweep"), "--json"])
+  rows = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+  # Every start (0-2.2 m out) is within 5 m: all hand over at once, where they start. Within
+  # 0.01 m of the block, 12 steps after a start at least 0.01 m out, none has been detected.
+  assert rows["5.0"]["switched"] == 100.0 and -2.21 < rows["5.0"]["mean_switch_x"] < 0.0
+  assert rows["0.01"]["switched"] == 0.0 and rows["0.01"]["mean_switch_x"] is None
+  assert "| 5.0 |" in (tmp / "sweep" / "switch_distance_jump.md").read_text()
+  with pytest.raises(ValueError, match=r"--distances must be > 0 m, got \[0.0\]"):
+    sweep.main(["--distances", "1.0", "0"])

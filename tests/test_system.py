@@ -113,3 +113,29 @@ def test_td_error_bootstraps_on_every_step_but_a_fall():
   td = value_check.td_error(reward=jnp.ones(3), value=jnp.full(3, 10.0), next_value=jnp.full(3, 10.0),
                             fell=jnp.array([0.0, 1.0, 0.0]), gamma=0.9)
   np.testing.assert_allclose(td, [0.0, -9.0, 0.0], atol=1e-6)
+
+
+def test_sampling_the_switch_alone_keeps_every_roles_mean_torques(no_setup_system):
+  env, _, _, starts, setup = no_setup_system
+  layer = networks.output_layer(setup.policies.params)
+  params = networks.with_output_layer(setup.policies.params, layer["kernel"],
+                                      layer["bias"].at[controller.SETUP, -1].set(0.0))   # p = 1/2
+  policies = setup.policies._replace(params=params)
+  state = starts.replace(info={**starts.info, **system.initial_info(8)})
+  near = np.asarray(jax.vmap(env.oracle)(state.pipeline_state).detected)
+  act = jax.jit(system.policy_act(env, setup.apply_fn, setup.distribution, (system.SWITCH,)))
+  roles = []
+  for seed in range(6):
+    action, after = act(policies, state, jax.random.PRNGKey(seed))
+    role = after.info["role"]
+    roles.append(np.asarray(role))
+    outputs = controller.role_outputs(setup.apply_fn, policies, state.obs)
+    mean = setup.distribution.mode(controller.select(outputs, role)[:, :-1])
+    np.testing.assert_allclose(action, mean, rtol=1e-6, atol=1e-6)
+  roles = np.stack(roles)
+  # Detected at the start: the setup policy's switch is a coin flip, some go to the target, some stay.
+  assert np.all(roles[:, ~near] == controller.DEFAULT)
+  assert {controller.SETUP, controller.TARGET} == set(roles[:, near].ravel().tolist())
+  assert system.role_indices(["walk", "switch"]) == (controller.DEFAULT, system.SWITCH)
+  with pytest.raises(ValueError, match="unknown role 'tau'"):
+    system.role_indices(["tau"])
