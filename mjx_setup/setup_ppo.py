@@ -106,7 +106,8 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
           eval_every=50,              # iterations between deterministic system evaluations
           num_eval_envs=64,
           eval_horizon=1200,          # the system's goal is past the block: as eval.py
-          eval_sampled_roles=(),      # roles that sample in evaluations, e.g. ("walk", "setup")
+          eval_sampled_roles=(),      # roles that sample in evaluations, e.g. ("walk", "setup");
+                                      # "switch": the setup policy's switch bit alone (system.SWITCH)
           seed=0,
       )),
       checkpoint_minutes=5.0,

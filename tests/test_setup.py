@@ -396,8 +396,8 @@ def test_switch_distance_hands_over_where_the_detection_distance_says(setup_run,
               "--distances", "5", "0.01", "--episodes", "2", "--horizon", "12",
               "--out", str(tmp / "sweep"), "--json"])
   rows = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-  # Every start (0-2.2 m out) is within 5 m: all hand over at once, where they start. Within
-  # 0.01 m of the block, 12 steps after a start at least 0.01 m out, none has been detected.
+  # Every start (0-2.2 m out) is within 5 m: all hand over at once, where they start. Neither of
+  # these two runs comes within 0.01 m of the block in 12 steps: never detected, never switched.
   assert rows["5.0"]["switched"] == 100.0 and -2.21 < rows["5.0"]["mean_switch_x"] < 0.0
   assert rows["0.01"]["switched"] == 0.0 and rows["0.01"]["mean_switch_x"] is None
   assert "| 5.0 |" in (tmp / "sweep" / "switch_distance_jump.md").read_text()
