@@ -124,12 +124,12 @@ def test_sampling_the_switch_alone_keeps_every_roles_mean_torques(no_setup_syste
   state = starts.replace(info={**starts.info, **system.initial_info(8)})
   near = np.asarray(jax.vmap(env.oracle)(state.pipeline_state).detected)
   act = jax.jit(system.policy_act(env, setup.apply_fn, setup.distribution, (system.SWITCH,)))
+  outputs = controller.role_outputs(setup.apply_fn, policies, state.obs)   # the same every seed
   roles = []
   for seed in range(6):
     action, after = act(policies, state, jax.random.PRNGKey(seed))
     role = after.info["role"]
     roles.append(np.asarray(role))
-    outputs = controller.role_outputs(setup.apply_fn, policies, state.obs)
     mean = setup.distribution.mode(controller.select(outputs, role)[:, :-1])
     np.testing.assert_allclose(action, mean, rtol=1e-6, atol=1e-6)
   roles = np.stack(roles)
