@@ -103,7 +103,8 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
           # field's end, 8.7 m past the block): ended there, a switch that reached it would earn
           # less AWTV than one after which the target dithers and falls (README, "Setup policies").
           end_on_goal=False,
-          eval_every=50,              # iterations between deterministic system evaluations
+          eval_every=50,              # iterations between system evaluations (the mean, but
+                                      # for eval_sampled_roles)
           num_eval_envs=64,
           eval_horizon=1200,          # the system's goal is past the block: as eval.py
           eval_sampled_roles=(),      # roles that sample in evaluations, e.g. ("walk", "setup");
