@@ -16,7 +16,8 @@ the target value function's TD error on its own states and on the walk policy's 
 single: the paper's single-terrain table, "No Setup Policy" and "Setup Policy" (the setup
 checkpoint, between the walk and target policies its run used, or --walk-checkpoint and
 --target-checkpoint), on the same starts from the paper's start distribution, one jitted batch each;
-each run records whether and where it switched. Writes single_<terrain>.md/.json/.png to --out.
+each run records whether and where it switched. The setup policy's switch is sampled there, its
+torques the mean, unless --sampled-roles says otherwise. Writes single_<terrain>.md/.json/.png to --out.
 With --json the last stdout line is {"success": %, "distance": %, ...} (target: with "no_setup"
 {"success": %, "distance": %} and "value_check" when asked; single: {"setup": {...}, "no_setup":
 {...}}).
@@ -60,10 +61,12 @@ def parse_args(argv=None):
                       "single: the walk policy (default: the setup run's)")
   p.add_argument("--target-checkpoint", type=pathlib.Path, default=None,
                  help="single: the target policy (default: the setup run's)")
-  p.add_argument("--sampled-roles", default="",
+  p.add_argument("--sampled-roles", default=None,
                  help="single: comma-separated roles that sample their actions instead of taking "
                       "the mean (walk, setup, target; a sampled setup policy samples its switch too), "
-                      "or 'switch': the setup policy's switch bit alone, its torques the mean")
+                      "or 'switch': the setup policy's switch bit alone, its torques the mean "
+                      "(default 'switch': the learned switch is a per-step hazard, which the mean "
+                      "never fires; '' for the mean of every role)")
   p.add_argument("--out", type=pathlib.Path, default=None,
                  help="single: directory for the results table (default: the checkpoint's run directory)")
   p.add_argument("--value-check", action="store_true",
@@ -93,7 +96,7 @@ def main(argv=None):
     raise ValueError(f"{args.kind} needs --terrain (one of: jump)")
   if args.kind == "single":
     return single(args)
-  if args.target_checkpoint is not None or args.out is not None or args.sampled_roles \
+  if args.target_checkpoint is not None or args.out is not None or args.sampled_roles is not None \
       or args.save_states:
     raise ValueError("--target-checkpoint, --sampled-roles, --out and --save-states go with single")
   if args.value_check and args.walk_checkpoint is None:
@@ -189,7 +192,8 @@ def single(args):
   walk = args.walk_checkpoint or pathlib.Path(cfg["walk_checkpoint"])
   target = args.target_checkpoint or pathlib.Path(cfg["target_checkpoint"])
   key, horizon = jax.random.PRNGKey(args.seed), int(args.horizon or 1200)
-  sampled = system.role_indices([r for r in args.sampled_roles.split(",") if r])
+  roles = "switch" if args.sampled_roles is None else args.sampled_roles
+  sampled = system.role_indices([r for r in roles.split(",") if r])
   rows, episodes, runs = {}, {}, {}
   for row, (setup, env) in (("no_setup", system.load(walk, target)),
                             ("setup", setup_ppo.load(walk, target, checkpoint))):

@@ -61,17 +61,18 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
   return ml_collections.ConfigDict(dict(
       kind="setup", terrain=terrain,
       walk_checkpoint=SHIPPED_WALK,
-      target_checkpoint=f"assets/target_{terrain}_in_progress/latest",
+      # The target fine-tuned from perturbed stances and the setup policies' own states: the
+      # first target (target_{terrain}_in_progress) succeeds only from about its own start pose.
+      target_checkpoint=f"assets/target_{terrain}_robust_in_progress/latest",
       init="walk",                # "walk": the walk policy's params (paper); "random" (--no-init)
       # Switch probability per step at initialisation (the switch logit's bias). The walk policy
-      # never switches (deterministic: logit < 0), but PPO must be able to try switching. At 0.4
-      # the sampled system starts as "No Setup" (a switch within ~2 steps of detection: 15%
-      # success), and from standing starts 0.5-0.7 m before the block (9% of the paper's) it
-      # switches at once, where the target succeeds in 80% of runs. At 1% and 5% a step the
-      # switches came while walking, 0.6-1.0 m out, where almost none succeeded with the target of
-      # then, and runs learned never to switch; the robust target succeeds in 41-44% of runs
-      # switched from walking 0.85-1.0 m out (scripts/switch_distance.py; README, "Setup policies").
-      init_switch_prob=0.4,
+      # never switches (deterministic: logit < 0), but PPO must be able to try switching. At 2% a
+      # step (the shipped run) the sampled switches come all along the approach, and the robust
+      # target succeeds from walking in 41-44% of runs switched 0.85-1.0 m out
+      # (scripts/switch_distance.py), so PPO learns where to switch. At 40% the system starts as
+      # "No Setup" (a switch within ~2 steps of detection); with the first target, runs at 1% and
+      # 5% learned never to switch (docs/setup_history.md).
+      init_switch_prob=0.02,
       # One more action that scales the walk gait's swing (env `gait_amplitude_action`; at
       # initialisation the gait is unchanged). Off, the setup policy can only step in place.
       gait_control=False,
@@ -86,12 +87,12 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
       start_states_share=0.0,     # in [0, 1]
       reward=setup_rewards.default_params(),
       ppo=ml_collections.ConfigDict(dict(
-          num_timesteps=5_000_000,    # env steps (all roles)
+          num_timesteps=16_000_000,   # env steps (all roles); the shipped run: 17.08M
           num_envs=128,
           unroll_length=40,
           num_minibatches=4,
           num_updates_per_batch=4,
-          learning_rate=1e-4,
+          learning_rate=1e-4,         # the shipped run went on at 3e-5 from 15.33M (its config)
           entropy_cost=1e-3,
           gae_lambda=0.95,            # Baselines default (gamma is the target's discount)
           clipping_epsilon=0.2,
@@ -101,14 +102,16 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
           episode_length=1000,
           # The goal does not end a training episode (walk walks on to the time limit or the
           # field's end, 8.7 m past the block): ended there, a switch that reached it would earn
-          # less AWTV than one after which the target dithers and falls (README, "Setup policies").
+          # less AWTV than one after which the target dithers and falls (docs/setup_history.md).
           end_on_goal=False,
           eval_every=50,              # iterations between system evaluations (the mean, but
                                       # for eval_sampled_roles)
           num_eval_envs=64,
           eval_horizon=1200,          # the system's goal is past the block: as eval.py
-          eval_sampled_roles=(),      # roles that sample in evaluations, e.g. ("walk", "setup");
-                                      # "switch": the setup policy's switch bit alone (system.SWITCH)
+          # Roles that sample in evaluations, e.g. ("walk", "setup"); "switch": the setup policy's
+          # switch bit alone (system.SWITCH). The learned switch is a per-step hazard below 1/2,
+          # which under the mean never fires, so the evaluations sample the setup policy.
+          eval_sampled_roles=("setup",),
           seed=0,
       )),
       checkpoint_minutes=5.0,

@@ -109,6 +109,18 @@ def test_reset_switch_prob_keeps_the_torques_and_sets_a_constant_switch_probabil
     setup_ppo.with_switch_prob(trained, 0.7)
 
 
+def test_the_default_config_is_the_shipped_runs_setting():
+  # `train.py setup --terrain jump` repeats the shipped run; its config continued at a lower
+  # learning rate and for more env steps, and differs in nothing else.
+  import pathlib
+  shipped = json.loads((pathlib.Path(__file__).parents[1] / "assets" / "setup_jump_in_progress"
+                        / "config.json").read_text())
+  default = json.loads(setup_ppo.run_config("jump").to_json())
+  for key in ("learning_rate", "num_timesteps"):
+    del shipped["ppo"][key], default["ppo"][key]
+  assert shipped == default
+
+
 def test_each_reward_variant_is_the_papers_formula():
   scores = setup_rewards.StepScores(
       target_reward=jnp.array([1.0, 1.0, 1.0]), value=jnp.array([50.0, 50.0, 50.0]),
