@@ -13,8 +13,8 @@ distances), in which the switch comes from --mode:
   rule    a hand rule: after --rule-min-setup-steps setup steps, within --rule-near..--rule-far m
           of the block, slower than --rule-speed and within --rule-yaw of facing it. The minimum
           matters: the paper's starts stand still, so a rule allowed at the first step switches at
-          once in every run that starts near the block, which is No Setup's behaviour (README,
-          "Setup policies", session 18)
+          once in every run that starts near the block, which is No Setup's behaviour
+          (docs/setup_history.md, session 18)
   stand   never switches, and acts with no residual and the gait amplitude at -1 (a PD hold of the
           gait's stance; needs a gait-control setup policy)
 Prints one JSON line: success / fell / switched, where it switched, the setup steps' distance,
