@@ -96,6 +96,10 @@ def default_config() -> ml_collections.ConfigDict:
       # starts is drawn from them, placed before the artifact, instead of the stance above.
       start_states="",           # .npz path(s), comma-separated (start_states.save); "" for none
       start_states_share=0.0,    # in [0, 1]: the share of resets that start from a snapshot
+      # A share of the starts drawn from a narrower range of start_x instead (e.g. the near starts
+      # a setup policy rarely wins, given more of the training episodes); 0: the paper's range only.
+      start_x_focus=(0.0, 0.0),  # (near, far) m before the artifact, within start_x
+      start_x_focus_share=0.0,   # in [0, 1]: the share of resets drawn from start_x_focus
       min_height=0.6,            # fall: base less than this above the terrain under it (m)
       max_tilt=0.8,              # fall: |pitch| or |roll| above this (rad)
       detection_distance=oracle_lib.DETECTION_DISTANCE,
@@ -157,6 +161,13 @@ def _check_config(config):
   for key in ("start_joint_noise", "start_velocity_noise"):
     if not config.get(key, 0.0) >= 0.0:
       raise ValueError(f"config.{key} must be >= 0, got {config.get(key)}")
+  focus, focus_share = config.get("start_x_focus", (0.0, 0.0)), config.get("start_x_focus_share", 0.0)
+  if not 0.0 <= focus_share <= 1.0:
+    raise ValueError(f"config.start_x_focus_share must be in [0, 1], got {focus_share}")
+  if focus_share > 0.0 and not (len(focus) == 2
+                                and config.start_x[0] <= focus[0] <= focus[1] <= config.start_x[1]):
+    raise ValueError(f"config.start_x_focus must be (near, far) within start_x "
+                     f"{tuple(config.start_x)}, got {tuple(focus)}")
   share = config.get("start_states_share", 0.0)
   if not 0.0 <= share <= 1.0:
     raise ValueError(f"config.start_states_share must be in [0, 1], got {share}")
@@ -231,8 +242,13 @@ class BipedEnv(Env):
     kx, ky, kyaw = jax.random.split(rng, 3)
     # The noise's keys are folded in, so the start positions of a given key stay as they were.
     kjoint, kvel = jax.random.split(jax.random.fold_in(rng, 1))
-    x = terrain.artifact_start[0] - jax.random.uniform(kx, (), minval=cfg.start_x[0],
-                                                       maxval=cfg.start_x[1])
+    before = jax.random.uniform(kx, (), minval=cfg.start_x[0], maxval=cfg.start_x[1])
+    if cfg.get("start_x_focus_share", 0.0) > 0.0:   # (else the paper's starts stay bit for bit)
+      k_use, k_focus = jax.random.split(jax.random.fold_in(rng, 3))
+      focused = jax.random.uniform(k_focus, (), minval=cfg.start_x_focus[0],
+                                   maxval=cfg.start_x_focus[1])
+      before = jnp.where(jax.random.uniform(k_use) < cfg.start_x_focus_share, focused, before)
+    x = terrain.artifact_start[0] - before
     y = jax.random.uniform(ky, (), minval=-cfg.start_y, maxval=cfg.start_y)
     yaw = jax.random.uniform(kyaw, (), minval=-cfg.start_yaw, maxval=cfg.start_yaw)
     # Stand on the highest point under the feet, just touching.

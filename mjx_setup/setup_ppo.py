@@ -85,6 +85,11 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
       # Evaluation always starts from the paper's distribution.
       start_states="",            # .npz path(s), comma-separated; "" for none
       start_states_share=0.0,     # in [0, 1]
+      # Training only: a share of the starts drawn from (near, far) m before the artifact instead
+      # of the paper's 0-2.2 m (env `start_x_focus`), e.g. the near starts (within 0.35 m) that
+      # the shipped run at 30.00M won in 1 of 43 evaluation runs, where No Setup won 2.
+      start_x_focus=(0.0, 0.0),
+      start_x_focus_share=0.0,    # in [0, 1]
       reward=setup_rewards.default_params(),
       ppo=ml_collections.ConfigDict(dict(
           num_timesteps=16_000_000,   # env steps (all roles); the shipped run went on to 30.00M
@@ -466,11 +471,14 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
 
 def training_env_config(cfg, walk_cfg, target_cfg) -> ml_collections.ConfigDict:
   """The system env setup training runs in: evaluation's (system_env_config), but with the goal
-  ending an episode only if `ppo.end_on_goal`, and the run's `start_states` share of starts."""
+  ending an episode only if `ppo.end_on_goal`, and the run's shares of starts from `start_states`
+  and from `start_x_focus`."""
   env_cfg = system_env_config(cfg, walk_cfg, target_cfg)
   env_cfg.end_on_success = bool(cfg.ppo.end_on_goal)
   env_cfg.start_states = str(cfg.get("start_states", ""))
   env_cfg.start_states_share = float(cfg.get("start_states_share", 0.0))
+  env_cfg.start_x_focus = tuple(float(b) for b in cfg.get("start_x_focus", (0.0, 0.0)))
+  env_cfg.start_x_focus_share = float(cfg.get("start_x_focus_share", 0.0))
   return env_cfg
 
 

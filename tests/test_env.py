@@ -70,6 +70,19 @@ def test_start_noise_perturbs_the_stance_and_not_the_start_position(fns):
   assert 0.1 < np.abs(np.asarray(moved.qvel)).max() <= 0.2 + 1e-6
 
 
+def test_a_focus_share_of_starts_comes_from_the_focus_range_and_the_rest_stay_the_papers(fns):
+  keys = jax.random.split(jax.random.PRNGKey(6), 32)
+  plain = fns["vreset"](keys).pipeline_state
+  focused = E.make(terrain="jump", difficulty=1.0, depth="off", start_x_focus=(0.1, 0.3),
+                   start_x_focus_share=0.5)
+  mixed = jax.jit(jax.vmap(focused.reset))(keys).pipeline_state
+  moved = np.asarray(mixed.data.qpos[:, 0]) != np.asarray(plain.data.qpos[:, 0])
+  assert 6 <= moved.sum() <= 26
+  before = np.asarray(mixed.terrain.artifact_start[:, 0] - mixed.data.qpos[:, 0])
+  assert before[moved].min() >= 0.1 - 1e-5 and before[moved].max() <= 0.3 + 1e-5
+  np.testing.assert_array_equal(np.asarray(mixed.data.qpos[~moved]), np.asarray(plain.data.qpos[~moved]))
+
+
 def test_start_states_are_placed_before_the_artifact_and_mixed_by_share(fns, tmp_path):
   """A snapshot saved relative to one terrain starts the robot in the same pose and motion, at the
   same offset from another terrain's artifact; share 0.5 mixes snapshots with the nominal starts."""
@@ -158,6 +171,10 @@ def test_bad_start_states_are_named(tmp_path):
     E.make(start_states_share=0.5)
   with pytest.raises(ValueError, match="start_states_share must be in"):
     E.make(start_states="x.npz", start_states_share=1.5)
+  with pytest.raises(ValueError, match="start_x_focus_share must be in"):
+    E.make(start_x_focus=(0.0, 0.3), start_x_focus_share=-0.1)
+  with pytest.raises(ValueError, match=r"start_x_focus must be .* got \(0.5, 3.0\)"):
+    E.make(start_x_focus=(0.5, 3.0), start_x_focus_share=0.3)
   with pytest.raises(FileNotFoundError, match="missing.npz"):
     E.make(depth="off", start_states=str(tmp_path / "missing.npz"), start_states_share=0.5)
   np.savez(tmp_path / "short.npz", qpos=np.zeros((3, 7)), qvel=np.zeros((3, 18)))

@@ -289,6 +289,10 @@ def test_setup_training_runs_past_the_goal_and_evaluation_ends_there(tmp_path):
   trained_in = setup_ppo.training_env_config(cfg, walk_cfg, target_cfg)
   assert (trained_in.start_states, trained_in.start_states_share) == ("a.npz,b.npz", 0.5)
   assert setup_ppo.system_env_config(cfg, walk_cfg, target_cfg).get("start_states_share", 0.0) == 0.0
+  cfg.start_x_focus, cfg.start_x_focus_share = (0.0, 0.4), 0.3
+  trained_in = setup_ppo.training_env_config(cfg, walk_cfg, target_cfg)
+  assert (tuple(trained_in.start_x_focus), trained_in.start_x_focus_share) == ((0.0, 0.4), 0.3)
+  assert setup_ppo.system_env_config(cfg, walk_cfg, target_cfg).get("start_x_focus_share", 0.0) == 0.0
   # The gait action and what it scales reach both envs (training and evaluation act alike).
   cfg.gait_control, cfg.gait_scales = True, "swing_and_residual"
   for env_cfg in (setup_ppo.training_env_config(cfg, walk_cfg, target_cfg),
