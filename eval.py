@@ -201,11 +201,13 @@ def single(args):
     record = start_states.recorder(env.grid) if args.save_states and row == "setup" else None
     episodes[row], switches = system.rollout(env, setup, key, args.episodes, horizon, record)
     rows[row] = system.switch_summary(episodes[row], switches)
-    # Per run: success, distance, where it switched (x from the artifact's start, m; None: never).
-    runs[row] = [dict(success=bool(s), distance=round(float(d), 4),
+    # Per run: where it started (m before the artifact), success, distance, where it switched (x
+    # from the artifact's start, m; None: never).
+    e = episodes[row]
+    runs[row] = [dict(start=round(float(a - x0), 3), success=bool(s), distance=round(float(d), 4),
                       switch_x=None if np.isnan(x) else round(float(x), 3), returned=bool(r))
-                 for s, d, x, r in zip(episodes[row].success, episodes[row].distance,
-                                       switches["switch_x"], switches["returned"])]
+                 for a, x0, s, d, x, r in zip(e.artifact_x, e.start_x, e.success, e.distance,
+                                              switches["switch_x"], switches["returned"])]
     print(f"{results.ROW_NAMES[row]}: Success {rows[row]['success']:.1f}%  Distance "
           f"{rows[row]['distance']:.1f}%  switched {rows[row]['switched']:.1f}%")
   paths = results.write_single(args.out or checkpoint.resolve().parent, args.terrain, rows, runs)

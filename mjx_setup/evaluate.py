@@ -25,6 +25,7 @@ class Episodes(NamedTuple):
   artifact_x: np.ndarray  # (N,) x where each episode's artifact starts (switch places are relative)
   artifact_end_x: np.ndarray  # (N,) x where it ends
   end_x: np.ndarray       # (N,) the base's x at each episode's end
+  start_x: np.ndarray     # (N,) the base's x at each episode's start
   trajectory: np.ndarray  # (steps of the shown episode, nq): its qpos per policy step, for rendering
   heights: np.ndarray     # (nrow, ncol): the shown episode's terrain
   shown: int = 0          # which episode `trajectory` is: the first that succeeded, else 0
@@ -115,7 +116,7 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
     speed = (end["x"] - start_x) / jnp.maximum(steps, 1) / env.dt
     outcomes = dict(success=success, distance=distance, fell=fell, steps=steps, speed=speed,
                     artifact_x=terrain.artifact_start[:, 0], artifact_end_x=terrain.artifact_end[:, 0],
-                    end_x=end["x"])
+                    end_x=end["x"], start_x=start_x)
     # The episode to show (render): the first success (argmax of all-False is 0), since a picture
     # of a policy's result should show what it does when it works. Only its qpos leaves the jit.
     shown = jnp.argmax(success)

@@ -46,7 +46,8 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
                                                                     flipped, swing))
   qj, vj = env.idx.qpos_joints, env.idx.qvel_joints
   geoms = np.asarray(env.idx.contact_geoms)
-  out = {k: np.zeros(episodes) for k in ("success", "distance", "fell", "steps", "speed", "end_x")}
+  out = {k: np.zeros(episodes) for k in ("success", "distance", "fell", "steps", "speed", "end_x",
+                                          "start_x")}
   trajectory = []
   for e in range(episodes):
     sim = jax.tree.map(lambda a: np.asarray(a[e]), starts.pipeline_state)
@@ -83,14 +84,14 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
     out["success"][e], out["fell"][e], out["steps"][e] = done_goal, done_fell, steps
     out["distance"][e] = np.clip((x_max - start_x) / (sim.terrain.goal_x - start_x), 0.0, 1.0)
     out["speed"][e] = (data.qpos[0] - start_x) / max(steps, 1) / env.dt
-    out["end_x"][e] = data.qpos[0]
+    out["end_x"][e], out["start_x"][e] = data.qpos[0], start_x
   first = jax.tree.map(lambda a: np.asarray(a[0]), starts.pipeline_state.terrain)
   return evaluate.Episodes(success=out["success"].astype(bool), distance=out["distance"],
                            fell=out["fell"].astype(bool), steps=out["steps"].astype(int),
                            speed=out["speed"],
                            artifact_x=np.asarray(starts.pipeline_state.terrain.artifact_start[:, 0]),
                            artifact_end_x=np.asarray(starts.pipeline_state.terrain.artifact_end[:, 0]),
-                           end_x=out["end_x"],
+                           end_x=out["end_x"], start_x=out["start_x"],
                            trajectory=np.stack(trajectory), heights=first.heights)
 
 

@@ -7,6 +7,38 @@ import pathlib
 # Tidd et al., "Learning Setup Policies", single jump terrain, 100 runs (Success %, Distance %).
 PAPER_SINGLE = {"jump": {"no_setup": (1.5, 51.3), "setup": (82.2, 96.1)}}
 ROW_NAMES = {"no_setup": "No Setup Policy", "setup": "Setup Policy"}
+# Start distance bins (m before the artifact's start) for the per-run breakdown. Within ~0.2 m the
+# toes are over the block, and the env's reset stands the robot on its edge, 0.5 m up; within
+# 0.35 m the jump target fails from standing; it succeeds standing 0.35-0.9 m out; from 0.9 m the
+# setup policy must walk in, and from the oracle's 1.5 m detection distance the walk does that first.
+START_BINS = (0.0, 0.2, 0.35, 0.9, 1.5, 2.2)
+
+
+def by_start(runs: dict, edges: tuple = START_BINS) -> dict:
+  """{row: [{from, to, runs, succeeded}]}: the per-run records' successes by their start distance
+  (`start`, m before the artifact), in bins [from, to) (the last includes its end)."""
+  out = {}
+  for row, records in runs.items():
+    bins = []
+    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+      last = i == len(edges) - 2
+      inside = [r for r in records if lo <= r["start"] < hi or (last and r["start"] == hi)]
+      bins.append({"from": lo, "to": hi, "runs": len(inside),
+                   "succeeded": sum(bool(r["success"]) for r in inside)})
+    out[row] = bins
+  return out
+
+
+def by_start_markdown(binned: dict) -> str:
+  """`by_start` as a Markdown table: successes / runs per start-distance bin and row."""
+  edges = next(iter(binned.values()))
+  lines = ["| successes / runs by start (m before the block) | "
+           + " | ".join(f"{b['from']:g}-{b['to']:g}" for b in edges) + " |",
+           "|---|" + "---|" * len(edges)]
+  for row, bins in binned.items():
+    lines.append(f"| {ROW_NAMES.get(row, row)} | "
+                 + " | ".join(f"{b['succeeded']} / {b['runs']}" for b in bins) + " |")
+  return "\n".join(lines) + "\n"
 
 
 def single_markdown(terrain: str, results: dict) -> str:
@@ -48,13 +80,16 @@ def single_plot(terrain: str, results: dict, png: pathlib.Path) -> None:
 
 
 def write_single(out_dir, terrain: str, results: dict, runs: dict = None) -> dict:
-  """Writes single_<terrain>.md, .json (with the per-run records `runs`, if given) and .png under
-  `out_dir`; returns their paths."""
+  """Writes single_<terrain>.md, .json (with the per-run records `runs` and their successes by start
+  distance, if given) and .png under `out_dir`; returns their paths."""
   out_dir = pathlib.Path(out_dir)
   out_dir.mkdir(parents=True, exist_ok=True)
   paths = {ext: out_dir / f"single_{terrain}.{ext}" for ext in ("md", "json", "png")}
-  paths["md"].write_text(single_markdown(terrain, results))
+  binned = by_start(runs) if runs else None
+  paths["md"].write_text(single_markdown(terrain, results)
+                         + (f"\n{by_start_markdown(binned)}" if binned else ""))
   paths["json"].write_text(json.dumps({"terrain": terrain, "results": results,
-                                       "paper": PAPER_SINGLE.get(terrain), "runs": runs}, indent=2))
+                                       "paper": PAPER_SINGLE.get(terrain), "by_start": binned,
+                                       "runs": runs}, indent=2))
   single_plot(terrain, results, paths["png"])
   return paths

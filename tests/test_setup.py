@@ -11,6 +11,7 @@ from brax.training.acme import running_statistics
 from mjx_setup import checkpoints
 from mjx_setup import controller
 from mjx_setup import networks
+from mjx_setup import results
 from mjx_setup import setup_ppo
 from mjx_setup import setup_rewards
 from mjx_setup import start_states
@@ -365,9 +366,23 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
   assert report["env_steps"] == 96
   table = (tmp / "results" / "single_jump.md").read_text()
   assert "No Setup Policy" in table and "82.2" in table and "1.5" in table
+  assert "successes / runs by start" in table
+  written = json.loads((tmp / "results" / "single_jump.json").read_text())
+  starts = {row: [r["start"] for r in written["runs"][row]] for row in ("setup", "no_setup")}
+  assert starts["setup"] == starts["no_setup"] and all(0.0 <= s <= 2.2 for s in starts["setup"])
+  assert sum(b["runs"] for b in written["by_start"]["setup"]) == 2
   assert (tmp / "results" / "single_jump.png").exists()
   with pytest.raises(ValueError, match="not a setup policy"):
     eval_cli.main(["single", "--terrain", "jump", "--checkpoint", str(tmp / "walk")])
+
+
+def test_successes_are_binned_by_start_distance():
+  runs = {"setup": [dict(start=s, success=w) for s, w in
+                    [(0.0, False), (0.34, True), (0.35, True), (1.49, False), (1.5, True), (2.2, True)]]}
+  binned = results.by_start(runs, edges=(0.0, 0.35, 0.9, 1.5, 2.2))["setup"]
+  assert [(b["runs"], b["succeeded"]) for b in binned] == [(2, 1), (1, 1), (1, 0), (2, 2)]
+  assert "| Setup Policy | 1 / 2 | 1 / 1 | 0 / 1 | 2 / 2 |" in results.by_start_markdown({"setup": binned})
+  assert len(results.by_start(runs)["setup"]) == len(results.START_BINS) - 1
 
 
 def load_script(name):

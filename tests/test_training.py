@@ -152,7 +152,7 @@ def test_failed_runs_are_placed_by_where_the_base_ended():
   episodes = evaluate.Episodes(
       success=np.array([True, False, False, False]), distance=np.ones(n), fell=np.ones(n, bool),
       steps=np.ones(n, int), speed=np.ones(n), artifact_x=np.full(n, 1.0),
-      artifact_end_x=np.full(n, 1.3), end_x=np.array([5.0, 0.5, 1.1, 2.0]),
+      artifact_end_x=np.full(n, 1.3), end_x=np.array([5.0, 0.5, 1.1, 2.0]), start_x=np.zeros(n),
       trajectory=np.zeros((1, 19)), heights=np.zeros((2, 2)))
   # the success (ended at 5 m) is in none of them; one failure each before, over and past
   assert episodes.failed_where() == {"before": 25.0, "over": 25.0, "past": 25.0}
