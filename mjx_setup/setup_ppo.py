@@ -87,7 +87,8 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
       start_states_share=0.0,     # in [0, 1]
       # Training only: a share of the starts drawn from (near, far) m before the artifact instead
       # of the paper's 0-2.2 m (env `start_x_focus`), e.g. the near starts (within 0.35 m) that
-      # the shipped run at 30.00M won in 1 of 43 evaluation runs, where No Setup won 2.
+      # the shipped run at 30.00M won in 1 of 43 evaluation runs, where No Setup won 2 (a 0.3
+      # share at 0-0.4 m for 7M env steps did not change that: docs/setup_history.md, session 24).
       start_x_focus=(0.0, 0.0),
       start_x_focus_share=0.0,    # in [0, 1]
       reward=setup_rewards.default_params(),
