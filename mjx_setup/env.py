@@ -161,16 +161,15 @@ def _check_config(config):
   for key in ("start_joint_noise", "start_velocity_noise"):
     if not config.get(key, 0.0) >= 0.0:
       raise ValueError(f"config.{key} must be >= 0, got {config.get(key)}")
-  focus, focus_share = config.get("start_x_focus", (0.0, 0.0)), config.get("start_x_focus_share", 0.0)
-  if not 0.0 <= focus_share <= 1.0:
-    raise ValueError(f"config.start_x_focus_share must be in [0, 1], got {focus_share}")
-  if focus_share > 0.0 and not (len(focus) == 2
-                                and config.start_x[0] <= focus[0] <= focus[1] <= config.start_x[1]):
+  for key in ("start_x_focus_share", "start_states_share"):
+    if not 0.0 <= config.get(key, 0.0) <= 1.0:
+      raise ValueError(f"config.{key} must be in [0, 1], got {config.get(key)}")
+  focus = config.get("start_x_focus", (0.0, 0.0))
+  if config.get("start_x_focus_share", 0.0) > 0.0 and not (
+      len(focus) == 2 and config.start_x[0] <= focus[0] <= focus[1] <= config.start_x[1]):
     raise ValueError(f"config.start_x_focus must be (near, far) within start_x "
                      f"{tuple(config.start_x)}, got {tuple(focus)}")
   share = config.get("start_states_share", 0.0)
-  if not 0.0 <= share <= 1.0:
-    raise ValueError(f"config.start_states_share must be in [0, 1], got {share}")
   if share > 0.0 and not config.get("start_states"):
     raise ValueError(f"config.start_states_share={share} needs config.start_states (a .npz path)")
 

@@ -20,9 +20,9 @@ def by_start(runs: dict, edges: tuple = START_BINS) -> dict:
   out = {}
   for row, records in runs.items():
     bins = []
-    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
-      last = i == len(edges) - 2
-      inside = [r for r in records if lo <= r["start"] < hi or (last and r["start"] == hi)]
+    for lo, hi in zip(edges[:-1], edges[1:]):
+      inside = [r for r in records
+                if lo <= r["start"] < hi or (hi == edges[-1] and r["start"] == hi)]
       bins.append({"from": lo, "to": hi, "runs": len(inside),
                    "succeeded": sum(bool(r["success"]) for r in inside)})
     out[row] = bins
