@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_setup import env as env_lib
+from mjx_setup import robot_state
 
 
 class Episodes(NamedTuple):
@@ -26,6 +27,9 @@ class Episodes(NamedTuple):
   artifact_end_x: np.ndarray  # (N,) x where it ends
   end_x: np.ndarray       # (N,) the base's x at each episode's end
   start_x: np.ndarray     # (N,) the base's x at each episode's start
+  end_y: np.ndarray       # (N,) the base's y at each episode's end (the field is centred on y = 0)
+  end_yaw: np.ndarray     # (N,) the base's heading (rad) there: a walker that turned away ends far
+                          # to the side (README, "Setup policies": falls after the hand-back)
   trajectory: np.ndarray  # (steps of the shown episode, nq): its qpos per policy step, for rendering
   heights: np.ndarray     # (nrow, ncol): the shown episode's terrain
   shown: int = 0          # which episode `trajectory` is: the first that succeeded, else 0
@@ -90,8 +94,10 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
     goal_x = terrain.artifact_end[:, 0] if env.config.get("success") == "tau_theta" else terrain.goal_x
 
     def outcome(state):
+      qpos = state.pipeline_state.data.qpos
       return dict(success=state.pipeline_state.succeeded, fell=state.metrics["fell"] > 0,
-                  x=state.pipeline_state.data.qpos[:, 0], info={k: state.info[k] for k in (info or {})})
+                  x=qpos[:, 0], y=qpos[:, 1], yaw=robot_state.yaw_of(qpos[:, 3:7]),
+                  info={k: state.info[k] for k in (info or {})})
 
     def body(carry, k):
       state, alive, steps, x_max, end = carry
@@ -116,7 +122,7 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
     speed = (end["x"] - start_x) / jnp.maximum(steps, 1) / env.dt
     outcomes = dict(success=success, distance=distance, fell=fell, steps=steps, speed=speed,
                     artifact_x=terrain.artifact_start[:, 0], artifact_end_x=terrain.artifact_end[:, 0],
-                    end_x=end["x"], start_x=start_x)
+                    end_x=end["x"], start_x=start_x, end_y=end["y"], end_yaw=end["yaw"])
     # The episode to show (render): the first success (argmax of all-False is 0), since a picture
     # of a policy's result should show what it does when it works. Only its qpos leaves the jit.
     shown = jnp.argmax(success)

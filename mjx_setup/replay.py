@@ -47,7 +47,7 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
   qj, vj = env.idx.qpos_joints, env.idx.qvel_joints
   geoms = np.asarray(env.idx.contact_geoms)
   out = {k: np.zeros(episodes) for k in ("success", "distance", "fell", "steps", "speed", "end_x",
-                                          "start_x")}
+                                          "start_x", "end_y", "end_yaw")}
   trajectory = []
   for e in range(episodes):
     sim = jax.tree.map(lambda a: np.asarray(a[e]), starts.pipeline_state)
@@ -85,13 +85,15 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
     out["distance"][e] = np.clip((x_max - start_x) / (sim.terrain.goal_x - start_x), 0.0, 1.0)
     out["speed"][e] = (data.qpos[0] - start_x) / max(steps, 1) / env.dt
     out["end_x"][e], out["start_x"][e] = data.qpos[0], start_x
+    out["end_y"][e], out["end_yaw"][e] = data.qpos[1], float(robot_state.yaw_of(data.qpos[3:7]))
   first = jax.tree.map(lambda a: np.asarray(a[0]), starts.pipeline_state.terrain)
   return evaluate.Episodes(success=out["success"].astype(bool), distance=out["distance"],
                            fell=out["fell"].astype(bool), steps=out["steps"].astype(int),
                            speed=out["speed"],
                            artifact_x=np.asarray(starts.pipeline_state.terrain.artifact_start[:, 0]),
                            artifact_end_x=np.asarray(starts.pipeline_state.terrain.artifact_end[:, 0]),
-                           end_x=out["end_x"], start_x=out["start_x"],
+                           end_x=out["end_x"], start_x=out["start_x"], end_y=out["end_y"],
+                           end_yaw=out["end_yaw"],
                            trajectory=np.stack(trajectory), heights=first.heights)
 
 

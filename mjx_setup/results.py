@@ -43,16 +43,17 @@ def by_start_markdown(binned: dict) -> str:
 
 def single_markdown(terrain: str, results: dict) -> str:
   """A Markdown table of `results` ({row: summary with success, distance, switched,
-  mean_switch_x}) next to the paper's numbers."""
+  mean_switch_x, failed_after_handback}) next to the paper's numbers."""
   paper = PAPER_SINGLE.get(terrain, {})
   lines = [f"| {terrain} ({next(iter(results.values()))['episodes']} runs) | Success % | Distance % "
-           "| paper Success % | paper Distance % | switched % | mean switch x from the block (m) |",
-           "|---|---|---|---|---|---|---|"]
+           "| paper Success % | paper Distance % | switched % | mean switch x from the block (m) "
+           "| failed after the hand-back to walk % |",
+           "|---|---|---|---|---|---|---|---|"]
   for row, r in results.items():
     ps, pd = paper.get(row, ("-", "-"))
     switch = "-" if r.get("mean_switch_x") is None else f"{r['mean_switch_x']:.2f}"
     lines.append(f"| {ROW_NAMES.get(row, row)} | {r['success']:.1f} | {r['distance']:.1f} | {ps} | {pd} "
-                 f"| {r.get('switched', '-')} | {switch} |")
+                 f"| {r.get('switched', '-')} | {switch} | {r.get('failed_after_handback', '-')} |")
   return "\n".join(lines) + "\n"
 
 

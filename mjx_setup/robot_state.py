@@ -38,6 +38,11 @@ def quat_to_euler(q):
   return roll, pitch, yaw
 
 
+def yaw_of(quat):
+  """Heading (rad) of MuJoCo quaternions (..., 4), (w, x, y, z): quat_to_euler's yaw, batched."""
+  return quat_to_euler(jnp.moveaxis(jnp.asarray(quat), -1, 0))[2]
+
+
 def contact_flags(contact_geom, contact_dist, sphere_ids: np.ndarray):
   """(8,) float flags: sphere i touches the terrain (some contact of it with distance <= 0).
 

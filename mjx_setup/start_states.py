@@ -113,11 +113,6 @@ def load(paths: str, nq: int, nv: int) -> Snapshots:
   return Snapshots(qpos=jnp.asarray(np.concatenate(qpos)), qvel=jnp.asarray(np.concatenate(qvel)))
 
 
-def yaw_of(quat):
-  """Heading (rad) of MuJoCo quaternions (..., 4), (w, x, y, z): robot_state's ZYX yaw, batched."""
-  return robot_state.quat_to_euler(jnp.moveaxis(jnp.asarray(quat), -1, 0))[2]
-
-
 def relocated(snapshots: Snapshots, seed: int, before: tuple, yaw: float) -> Snapshots:
   """`snapshots` moved to a distance uniform in `before` = (near, far) m before the artifact's start
   (base x) and turned about the vertical to a heading uniform in [-yaw, yaw] rad (0: facing the
@@ -135,7 +130,7 @@ def relocated(snapshots: Snapshots, seed: int, before: tuple, yaw: float) -> Sna
                      f"got {qpos.shape} and {qvel.shape}")
   rng = np.random.default_rng(seed)
   n = len(qpos)
-  turn = rng.uniform(-yaw, yaw, n) - np.asarray(yaw_of(qpos[:, 3:7]), np.float64)
+  turn = rng.uniform(-yaw, yaw, n) - np.asarray(robot_state.yaw_of(qpos[:, 3:7]), np.float64)
   c, s = np.cos(turn / 2), np.sin(turn / 2)     # q <- (c, 0, 0, s) * q
   w, x, y, z = qpos[:, 3:7].T                   # (the right-hand sides are built before assigning)
   qpos[:, 3:7] = np.stack([c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w], axis=1)

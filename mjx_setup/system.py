@@ -41,6 +41,10 @@ def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.C
   cfg.terrain = target_cfg.env.terrain
   cfg.difficulty = 1.0
   cfg.start_x = terrain_lib.START_X_RANGE
+  # The paper's starts only: a walk policy fine-tuned from snapshots (its env's start_states) must
+  # not carry them into the system, where half the runs would then start past the block.
+  cfg.start_states, cfg.start_states_share = "", 0.0
+  cfg.start_x_focus_share = 0.0
   cfg.success = "goal"
   cfg.end_on_success = True
   cfg.assist.level = 0.0
@@ -198,9 +202,12 @@ def rollout(env: env_lib.BipedEnv, setup: Setup, key, episodes: int, horizon: in
 
 def switch_summary(result: evaluate.Episodes, switches: dict) -> dict:
   """A system rollout's summary with where its failed runs ended, how often and where (m before the
-  artifact) it switched, and how often the target handed back to walk."""
+  artifact) it switched, how often the target handed back to walk, and how often a run failed
+  after that hand-back (the walk policy's share of the failures)."""
   switched = np.isfinite(switches["switch_x"])
+  returned = np.asarray(switches["returned"], bool)
   return {**result.summary(), "failed_where": result.failed_where(),
           "switched": round(100.0 * float(switched.mean()), 1),
           "mean_switch_x": round(float(np.nanmean(switches["switch_x"])), 3) if switched.any() else None,
-          "returned_to_walk": round(100.0 * float(switches["returned"].mean()), 1)}
+          "returned_to_walk": round(100.0 * float(returned.mean()), 1),
+          "failed_after_handback": round(100.0 * float((returned & ~result.success).mean()), 1)}

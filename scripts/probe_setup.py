@@ -74,7 +74,7 @@ def main(argv=None):
   import jax.numpy as jnp
   import ml_collections
   import numpy as np
-  from mjx_setup import checkpoints, controller, evaluate, setup_ppo, setup_rewards, start_states, system
+  from mjx_setup import checkpoints, controller, evaluate, robot_state, setup_ppo, setup_rewards, system
   from mjx_setup import env as env_lib
 
   if args.episodes < 1 or args.horizon < 2:
@@ -117,7 +117,7 @@ def main(argv=None):
       speed = jnp.abs(qvel[:, 0]) if args.rule_vx else jnp.linalg.norm(qvel[:, :2], axis=1)
       fire = ((state.info["setup_steps"] >= args.rule_min_setup_steps) & (d >= args.rule_near)
               & (d <= args.rule_far) & (speed < args.rule_speed)
-              & (jnp.abs(start_states.yaw_of(qpos[:, 3:7])) < args.rule_yaw))
+              & (jnp.abs(robot_state.yaw_of(qpos[:, 3:7])) < args.rule_yaw))
       logit = jnp.where(fire, 1.0, -1.0)
     setup_out = outputs[controller.SETUP]
     state = switch(state, logit)
@@ -139,7 +139,7 @@ def main(argv=None):
     return dict(value=target_value(*frozen.target_value, state.obs),
                 target_reward=state.metrics["target_reward"],    # of the step into this state
                 d=sim.terrain.artifact_start[:, 0] - sim.data.qpos[:, 0],
-                yaw=start_states.yaw_of(sim.data.qpos[:, 3:7]),
+                yaw=robot_state.yaw_of(sim.data.qpos[:, 3:7]),
                 speed=jnp.linalg.norm(sim.data.qvel[:, :2], axis=1),
                 role=state.info["role"], p_switch=state.info["p_switch"],
                 gait_scale=state.info["gait_scale"])

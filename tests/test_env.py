@@ -140,7 +140,8 @@ def test_relocated_moves_and_turns_snapshots_keeping_pose_and_motion(tmp_path):
   assert SS.main([str(source), str(out), "--before", "0.5", "0.9", "--yaw", "0.3", "--seed", "1"]) == 0
   moved = SS.read(out)
   assert np.all((-0.9 <= moved.qpos[:, 0]) & (moved.qpos[:, 0] <= -0.5))
-  yaw_old, yaw_new = SS.yaw_of(qpos[:, 3:7]), SS.yaw_of(moved.qpos[:, 3:7].astype(np.float64))
+  yaw_old, yaw_new = (RS.yaw_of(qpos[:, 3:7]),
+                      RS.yaw_of(moved.qpos[:, 3:7].astype(np.float64)))
   assert np.all(np.abs(yaw_new) <= 0.3 + 1e-5) and np.ptp(yaw_new) > 0.4
   np.testing.assert_allclose(np.linalg.norm(moved.qpos[:, 3:7], axis=1), 1.0, atol=1e-6)
   np.testing.assert_allclose(moved.qpos[:, 1:3], qpos[:, 1:3], atol=1e-6)

@@ -371,6 +371,10 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
   starts = {row: [r["start"] for r in written["runs"][row]] for row in ("setup", "no_setup")}
   assert starts["setup"] == starts["no_setup"] and all(0.0 <= s <= 2.2 for s in starts["setup"])
   assert sum(b["runs"] for b in written["by_start"]["setup"]) == 2
+  # 16 steps (0.27 s) from the paper's starts (|y| <= 0.6 m): each run ends beside its start (a
+  # fall may twist it, so its heading is only checked to be an angle).
+  for run in written["runs"]["setup"]:
+    assert abs(run["end_y"]) < 0.9 and abs(run["end_yaw"]) <= np.pi
   assert (tmp / "results" / "single_jump.png").exists()
   with pytest.raises(ValueError, match="not a setup policy"):
     eval_cli.main(["single", "--terrain", "jump", "--checkpoint", str(tmp / "walk")])

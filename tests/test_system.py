@@ -44,6 +44,12 @@ def test_system_env_is_the_walk_env_on_the_target_terrain():
   cfg = system.env_config(training.run_config("walk"), training.run_config("target", "jump"))
   assert cfg.terrain == "jump" and cfg.success == "goal" and cfg.start_x == (0.0, 2.2)
   assert cfg.reference.motion == "walk" and cfg.target_reference.motion == "jump"
+  # A walk policy fine-tuned from snapshots and on focused starts: the system keeps the paper's.
+  fine_tuned = training.run_config("walk")
+  fine_tuned.env.start_states, fine_tuned.env.start_states_share = "handback.npz", 0.5
+  fine_tuned.env.start_x_focus, fine_tuned.env.start_x_focus_share = (0.0, 0.4), 0.3
+  cfg = system.env_config(fine_tuned, training.run_config("target", "jump"))
+  assert (cfg.start_states, cfg.start_states_share, cfg.start_x_focus_share) == ("", 0.0, 0.0)
   torque = training.run_config("target", "jump")
   torque.env.actuation.mode = "torque"
   with pytest.raises(ValueError, match="one action space"):

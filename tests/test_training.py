@@ -153,9 +153,16 @@ def test_failed_runs_are_placed_by_where_the_base_ended():
       success=np.array([True, False, False, False]), distance=np.ones(n), fell=np.ones(n, bool),
       steps=np.ones(n, int), speed=np.ones(n), artifact_x=np.full(n, 1.0),
       artifact_end_x=np.full(n, 1.3), end_x=np.array([5.0, 0.5, 1.1, 2.0]), start_x=np.zeros(n),
+      end_y=np.zeros(n), end_yaw=np.zeros(n),
       trajectory=np.zeros((1, 19)), heights=np.zeros((2, 2)))
   # the success (ended at 5 m) is in none of them; one failure each before, over and past
   assert episodes.failed_where() == {"before": 25.0, "over": 25.0, "past": 25.0}
+  # Of the two runs the target handed back to walk, one (the success) made it: 25% failed after.
+  from mjx_setup import system
+  summary = system.switch_summary(episodes, {"switch_x": np.array([-0.8, -0.9, np.nan, -1.0]),
+                                             "returned": np.array([True, False, False, True])})
+  assert (summary["returned_to_walk"], summary["failed_after_handback"]) == (50.0, 25.0)
+  assert (summary["switched"], summary["mean_switch_x"]) == (75.0, -0.9)
 
 
 def test_missing_corrupt_and_mismatched_checkpoints_are_named(run, tmp_path):
