@@ -96,7 +96,7 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
     def outcome(state):
       qpos = state.pipeline_state.data.qpos
       return dict(success=state.pipeline_state.succeeded, fell=state.metrics["fell"] > 0,
-                  x=qpos[:, 0], y=qpos[:, 1], yaw=robot_state.yaw_of(qpos[:, 3:7]),
+                  x=qpos[:, 0], y=qpos[:, 1], quat=qpos[:, 3:7],
                   info={k: state.info[k] for k in (info or {})})
 
     def body(carry, k):
@@ -122,7 +122,8 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
     speed = (end["x"] - start_x) / jnp.maximum(steps, 1) / env.dt
     outcomes = dict(success=success, distance=distance, fell=fell, steps=steps, speed=speed,
                     artifact_x=terrain.artifact_start[:, 0], artifact_end_x=terrain.artifact_end[:, 0],
-                    end_x=end["x"], start_x=start_x, end_y=end["y"], end_yaw=end["yaw"])
+                    end_x=end["x"], start_x=start_x, end_y=end["y"],
+                    end_yaw=robot_state.yaw_of(end["quat"]))   # once, from the end's orientation
     # The episode to show (render): the first success (argmax of all-False is 0), since a picture
     # of a policy's result should show what it does when it works. Only its qpos leaves the jit.
     shown = jnp.argmax(success)
