@@ -15,6 +15,7 @@ import pytest
 
 from mjx_setup import checkpoints
 from mjx_setup import evaluate
+from mjx_setup import system
 from mjx_setup import training
 
 
@@ -158,7 +159,6 @@ def test_failed_runs_are_placed_by_where_the_base_ended():
   # the success (ended at 5 m) is in none of them; one failure each before, over and past
   assert episodes.failed_where() == {"before": 25.0, "over": 25.0, "past": 25.0}
   # Of the two runs the target handed back to walk, one (the success) made it: 25% failed after.
-  from mjx_setup import system
   summary = system.switch_summary(episodes, {"switch_x": np.array([-0.8, -0.9, np.nan, -1.0]),
                                              "returned": np.array([True, False, False, True])})
   assert (summary["returned_to_walk"], summary["failed_after_handback"]) == (50.0, 25.0)
