@@ -18,7 +18,9 @@ checkpoint, between the walk and target policies its run used, or --walk-checkpo
 --target-checkpoint), on the same starts from the paper's start distribution, one jitted batch each;
 each run records its start, whether and where it switched, whether the target handed back to walk,
 and where it ended (y, heading). The setup policy's switch is sampled there, its
-torques the mean, unless --sampled-roles says otherwise. Writes single_<terrain>.md/.json/.png to --out.
+torques the mean, unless --sampled-roles says otherwise. --heading-hold STANCE SWING steers the walk
+policy back toward the course heading once the target has handed back to it (not in the paper;
+README, "Heading hold"). Writes single_<terrain>.md/.json/.png to --out.
 With --json the last stdout line is {"success": %, "distance": %, ...} (target: with "no_setup"
 {"success": %, "distance": %} and "value_check" when asked; single: {"setup": {...}, "no_setup":
 {...}}).
@@ -68,6 +70,11 @@ def parse_args(argv=None):
                       "or 'switch': the setup policy's switch bit alone, its torques the mean "
                       "(default 'switch': the learned switch is a per-step hazard, which the mean "
                       "never fires; '' for the mean of every role)")
+  p.add_argument("--heading-hold", type=float, nargs=2, default=None, metavar=("STANCE", "SWING"),
+                 help="single: once the target hands back, steer the walk policy's hip-yaw targets "
+                      "toward the course heading, STANCE (stance leg) and SWING (swing leg) rad "
+                      "per rad of heading, both >= 0 (not in the paper; default: the setup run's "
+                      "config, 0 0 = off; README \"Heading hold\")")
   p.add_argument("--out", type=pathlib.Path, default=None,
                  help="single: directory for the results table (default: the checkpoint's run directory)")
   p.add_argument("--value-check", action="store_true",
@@ -107,6 +114,8 @@ def main(argv=None):
   if args.assist and args.walk_checkpoint is not None:
     raise ValueError("--assist applies to the policy alone, not to the No Setup row "
                      "(--walk-checkpoint)")
+  if args.heading_hold is not None and args.kind != "single":
+    raise ValueError(f"--heading-hold goes with single, not {args.kind}")
   if args.kind == "walk" and args.walk_checkpoint is not None:
     raise ValueError("--walk-checkpoint goes with target (the No Setup Policy row), not walk")
   checkpoint = args.checkpoint or pathlib.Path("runs") / (
@@ -179,7 +188,7 @@ def single(args):
   """eval.py single: No Setup Policy and Setup Policy on the same starts (see the docstring)."""
   import jax
   import numpy as np
-  from mjx_setup import checkpoints, results, setup_ppo, start_states, system
+  from mjx_setup import actuation, checkpoints, results, setup_ppo, start_states, system
   if args.stochastic or args.value_check or args.assist:
     raise ValueError("--stochastic, --value-check and --assist do not apply to single")
   if args.save_states_every < 1:
@@ -196,8 +205,9 @@ def single(args):
   roles = "switch" if args.sampled_roles is None else args.sampled_roles
   sampled = system.role_indices([r for r in roles.split(",") if r])
   rows, episodes, runs = {}, {}, {}
-  for row, (setup, env) in (("no_setup", system.load(walk, target)),
-                            ("setup", setup_ppo.load(walk, target, checkpoint))):
+  hold = tuple(args.heading_hold or cfg.get("heading_hold", (0.0, 0.0)))   # both rows alike
+  for row, (setup, env) in (("no_setup", system.load(walk, target, hold)),
+                            ("setup", setup_ppo.load(walk, target, checkpoint, hold))):
     setup = setup._replace(sampled=sampled)
     record = start_states.recorder(env.grid) if args.save_states and row == "setup" else None
     episodes[row], switches = system.rollout(env, setup, key, args.episodes, horizon, record)
@@ -213,7 +223,14 @@ def single(args):
                                                       e.end_y, e.end_yaw)]
     print(f"{results.ROW_NAMES[row]}: Success {rows[row]['success']:.1f}%  Distance "
           f"{rows[row]['distance']:.1f}%  switched {rows[row]['switched']:.1f}%")
-  paths = results.write_single(args.out or checkpoint.resolve().parent, args.terrain, rows, runs)
+  settings = {"checkpoint": str(checkpoint), "walk_checkpoint": str(walk),
+              "target_checkpoint": str(target), "env_steps": manifest.get("env_steps"),
+              "terrain": args.terrain, "seed": args.seed, "horizon": horizon,
+              "sampled_roles": [system.SAMPLED_NAMES[r] for r in sampled],
+              "heading_hold": (env.config.get("heading_hold") or
+                               actuation.default_heading_hold()).to_dict()}
+  paths = results.write_single(args.out or checkpoint.resolve().parent, args.terrain, rows, runs,
+                               settings)
   print(paths["md"].read_text(), end="")
   print(f"wrote {', '.join(str(p) for p in paths.values())}")
   pictures(args, env.grid, episodes["setup"])
@@ -222,12 +239,11 @@ def single(args):
                                     args.save_states_every)
     print(f"wrote {start_states.save(args.save_states, snapshots)} ({len(snapshots.qpos)} start "
           "states of the setup policy)")
-  report = {**rows, "checkpoint": str(checkpoint), "walk_checkpoint": str(walk),
-            "target_checkpoint": str(target), "env_steps": manifest.get("env_steps"),
-            "terrain": args.terrain, "seed": args.seed, "horizon": horizon,
-            "sampled_roles": [system.SAMPLED_NAMES[r] for r in sampled]}
-  if args.record:
-    checkpoints.record(checkpoint, "evaluation_single", report)
+  report = {**rows, **settings}
+  if args.record:   # (the heading hold's result beside the paper's system, not over it)
+    held = settings["heading_hold"]["stance"] or settings["heading_hold"]["swing"]
+    checkpoints.record(checkpoint, "evaluation_single_heading_hold" if held else "evaluation_single",
+                       report)
   if args.json:
     import json
     print(json.dumps(report))

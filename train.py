@@ -69,6 +69,11 @@ def parse_args(argv=None):
                  help="setup, with --gait-control: what the gait action g scales: the gait's swing "
                       "(default), or the swing and the policy's residual, so that g blends the "
                       "walk policy (g = 1) with a PD hold of the stance (g = 0)")
+  p.add_argument("--heading-hold", type=float, nargs=2, default=None, metavar=("STANCE", "SWING"),
+                 help="setup: once the target hands back, steer the walk policy's hip-yaw targets "
+                      "toward the course heading, STANCE (stance leg) and SWING (swing leg) rad "
+                      "per rad of heading, both >= 0 (not in the paper; default 0 0, off; README "
+                      "\"Heading hold\")")
   p.add_argument("--no-extended-reward", action="store_true",
                  help="setup: do not add the reward after the switch to the switching step (ablation)")
   p.add_argument("--extend-until", default=None, choices=("episode", "handback"),
@@ -112,6 +117,8 @@ def setup_config(args):
     cfg.gait_control = True
   if args.gait_scales is not None:
     cfg.gait_scales = args.gait_scales
+  if args.heading_hold is not None:
+    cfg.heading_hold = tuple(args.heading_hold)
   if args.no_extended_reward:
     cfg.reward.extended = False
   if args.extend_until is not None:
@@ -128,7 +135,8 @@ def main(argv=None):
     raise ValueError(f"{args.kind} needs --terrain (one of: {', '.join(training.TARGET_TERRAINS)})")
   if args.kind != "setup":
     for flag in ("walk_checkpoint", "target_checkpoint", "reward", "no_init", "gait_control",
-                 "gait_scales", "no_extended_reward", "extend_until", "reset_switch_prob"):
+                 "gait_scales", "heading_hold", "no_extended_reward", "extend_until",
+                 "reset_switch_prob"):
       if getattr(args, flag) not in (None, False):
         raise ValueError(f"--{flag.replace('_', '-')} applies to setup only")
   if args.kind == "setup":

@@ -13,12 +13,19 @@
   policy uses this mode.
 
 Both the MJX env and the native MuJoCo C replay call `motor_command` every physics step.
+
+A heading hold (`heading_hold`, off by default; not in the paper) can steer the walk policy's
+hip-yaw targets back toward the course heading, by default only after a target policy has handed
+back to it. The paper's robot state has no heading, so a walk policy cannot see that it has turned
+(README, "Heading hold": from the states a landing leaves, it drifts off course in ~20% of runs).
 """
 from __future__ import annotations
 
 import jax.numpy as jnp
 import ml_collections
 import numpy as np
+
+from mjx_setup import robot
 
 MODES = ("torque", "pd_residual")
 
@@ -32,9 +39,44 @@ def default_params() -> ml_collections.ConfigDict:
   ))
 
 
+HIP_YAW = tuple(robot.JOINTS.index(f"{side}_hip_z") for side in robot.SIDES)   # (right, left)
+
+
+def default_heading_hold() -> ml_collections.ConfigDict:
+  return ml_collections.ConfigDict(dict(
+      stance=0.0,   # rad of the stance leg's hip-yaw target per rad of heading: turns the pelvis back
+      swing=0.0,    # rad of the swing leg's per rad of heading, opposite: points the next foot back
+      # Only once a target policy has handed back (state.info["returned"]): the walk-in before the
+      # switch stays the walk the setup policy was trained with. False: whenever the walk acts.
+      from_handback=True,
+  ))
+
+
 def check(params) -> None:
   if params.mode not in MODES:
     raise ValueError(f"unknown actuation mode {params.mode!r}; expected one of {list(MODES)}")
+
+
+def check_heading_hold(hold, params) -> None:
+  for key in ("stance", "swing"):
+    if not hold[key] >= 0.0:
+      raise ValueError(f"heading_hold.{key} must be >= 0 (rad per rad), got {hold[key]}")
+  if (hold.stance or hold.swing) and params.mode != "pd_residual":
+    raise ValueError(f"a heading hold moves the PD targets; actuation mode {params.mode!r} has none")
+
+
+def heading_held(ref_joints, yaw, swing, hold):
+  """`ref_joints` with the hip-yaw targets moved by the heading hold: at heading `yaw` (rad, 0
+  along the course), the stance leg's by +hold.stance * yaw and the swing leg's (swing: (2,) one-hot,
+  right then left) by -hold.swing * yaw. Works on jax and NumPy arrays alike."""
+  xp = np if isinstance(ref_joints, np.ndarray) else jnp
+  offset = xp.where(swing > 0.5, -hold.swing * yaw, hold.stance * yaw)
+  hip = xp.asarray(HIP_YAW)
+  if xp is np:
+    out = ref_joints.copy()
+    out[hip] += offset
+    return out
+  return ref_joints.at[hip].add(offset)
 
 
 def motor_command(action, ref_joints, q, qdot, params):

@@ -110,6 +110,10 @@ def default_config() -> ml_collections.ConfigDict:
       reference=reference_lib.default_params(),   # the expert motion (reward and assistance)
       assist=assist_lib.default_params(),          # guided assistance; level 0 = off
       actuation=actuation_lib.default_params(),    # action -> torques: "torque" or "pd_residual"
+      # Hip-yaw targets steered toward the course heading while the walk (default) policy acts,
+      # by default only after a hand-back (actuation.heading_held; not in the paper, whose walk
+      # has no heading input). Gains 0: off.
+      heading_hold=actuation_lib.default_heading_hold(),
       curriculum=curriculum_lib.default_params(),  # per-env difficulty and pushes (stages 1 and 3)
       success="goal",            # "goal" (reach terrain.goal_x) or "tau_theta" (a target policy)
       settle_steps=30,           # "tau_theta" success: control steps it must hold in all (0.5 s)
@@ -151,6 +155,8 @@ def _check_config(config):
     raise ValueError(f"substeps={config.substeps} must divide {DEPTH_EVERY} (20 Hz depth at 120 Hz)")
   rewards_lib.get(config.reward.name)
   actuation_lib.check(config.actuation)
+  actuation_lib.check_heading_hold(config.get("heading_hold", actuation_lib.default_heading_hold()),
+                                   config.actuation)
   reference_lib.motion(config.reference)
   check_gait_action_scales(config.get("gait_action_scales", "swing"))
   if config.get("gait_amplitude_action", False) and config.reference.get("motion", "walk") != "walk":
@@ -200,6 +206,8 @@ class BipedEnv(Env):
     self._gait_action = bool(config.get("gait_amplitude_action", False))
     self._stance = reference_lib.stance(config.reference) if self._gait_action else None
     self._gait_scales_residual = config.get("gait_action_scales", "swing") == "swing_and_residual"
+    hold = config.get("heading_hold", actuation_lib.default_heading_hold())
+    self._heading_hold = hold if (hold.stance or hold.swing) else None
     data = mujoco.MjData(self.mj_model)
     self._data0 = mjx.put_data(self.mj_model, data)
     self._start_states = (start_states_lib.load(config.start_states, self.mj_model.nq, self.mj_model.nv)
@@ -307,6 +315,13 @@ class BipedEnv(Env):
     if self._gait_action:
       action, ref_joints = gait_scaled(action, ref_joints, self._stance, role != controller_lib.TARGET,
                                        self._gait_scales_residual)
+    if self._heading_hold is not None:
+      held = actuation_lib.heading_held(ref_joints, robot_state.yaw_of(sim.data.qpos[3:7]),
+                                        sim.swing, self._heading_hold)
+      steering = role == controller_lib.DEFAULT
+      if self._heading_hold.get("from_handback", True):   # (no "returned" key: no hand-back yet)
+        steering = steering & state.info.get("returned", jnp.zeros((), bool))
+      ref_joints = jnp.where(steering, held, ref_joints)
     # The gait's base height is above the terrain under the robot; the jump's above the start ground.
     ground_z = jnp.where(above_terrain,
                          sim.data.qpos[2] - state.obs["state"][robot_state.SLICES["height"]], 0.0)

@@ -80,17 +80,19 @@ def single_plot(terrain: str, results: dict, png: pathlib.Path) -> None:
   plt.close(fig)
 
 
-def write_single(out_dir, terrain: str, results: dict, runs: dict = None) -> dict:
+def write_single(out_dir, terrain: str, results: dict, runs: dict = None, settings: dict = None) -> dict:
   """Writes single_<terrain>.md, .json (with the per-run records `runs` and their successes by start
-  distance, if given) and .png under `out_dir`; returns their paths."""
+  distance, if given, and what the runs were run with, `settings`) and .png under `out_dir`;
+  returns their paths."""
   out_dir = pathlib.Path(out_dir)
   out_dir.mkdir(parents=True, exist_ok=True)
   paths = {ext: out_dir / f"single_{terrain}.{ext}" for ext in ("md", "json", "png")}
   binned = by_start(runs) if runs else None
   paths["md"].write_text(single_markdown(terrain, results)
-                         + (f"\n{by_start_markdown(binned)}" if binned else ""))
+                         + (f"\n{by_start_markdown(binned)}" if binned else "")
+                         + (f"\nRun with: {json.dumps(settings)}\n" if settings else ""))
   paths["json"].write_text(json.dumps({"terrain": terrain, "results": results,
                                        "paper": PAPER_SINGLE.get(terrain), "by_start": binned,
-                                       "runs": runs}, indent=2))
+                                       "runs": runs, "settings": settings}, indent=2))
   single_plot(terrain, results, paths["png"])
   return paths

@@ -91,6 +91,10 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
       # share at 0-0.4 m for 7M env steps did not change that: docs/setup_history.md, session 24).
       start_x_focus=(0.0, 0.0),
       start_x_focus_share=0.0,    # in [0, 1]
+      # (stance, swing) gains of the walk's heading hold once the target has handed back (env
+      # `heading_hold`, actuation.heading_held; not in the paper, whose walk has no heading
+      # input); (0, 0): off, the walk policy as it is.
+      heading_hold=(0.0, 0.0),
       reward=setup_rewards.default_params(),
       ppo=ml_collections.ConfigDict(dict(
           num_timesteps=16_000_000,   # env steps (all roles); the shipped run went on to 30.00M
@@ -133,6 +137,9 @@ def check_config(cfg) -> None:
   env_lib.check_gait_action_scales(cfg.get("gait_scales", "swing"), "gait_scales")
   if cfg.get("gait_scales", "swing") != "swing" and not cfg.get("gait_control", False):
     raise ValueError(f"gait_scales={cfg.gait_scales!r} scales the gait action: it needs gait_control")
+  hold = tuple(cfg.get("heading_hold", (0.0, 0.0)))
+  if len(hold) != 2 or not min(hold) >= 0.0:
+    raise ValueError(f"heading_hold must be (stance, swing) gains >= 0, got {hold}")
   p = cfg.ppo
   system.role_indices(p.eval_sampled_roles)
   if p.num_envs % p.num_minibatches:
@@ -265,10 +272,11 @@ def loss(params: brax_losses.PPONetworkParams, normalizer, batch: Batch, key, ne
                      transitions=jnp.sum(mask), kl_approx=_masked_mean(-jnp.log(ratio), mask))
 
 
-def system_env_config(cfg, walk_cfg, target_cfg) -> ml_collections.ConfigDict:
-  """The setup policy's system env: system.env_config with its gait action if `gait_control`
-  (scaling what `gait_scales` names)."""
-  env_cfg = system.env_config(walk_cfg, target_cfg)
+def system_env_config(cfg, walk_cfg, target_cfg, heading_hold=None) -> ml_collections.ConfigDict:
+  """The setup policy's system env: system.env_config with the walk's heading hold (`heading_hold`,
+  else the run's) and its gait action if `gait_control` (scaling what `gait_scales` names)."""
+  hold = heading_hold if heading_hold is not None else tuple(cfg.get("heading_hold", (0.0, 0.0)))
+  env_cfg = system.env_config(walk_cfg, target_cfg, hold)
   env_cfg.gait_amplitude_action = bool(cfg.get("gait_control", False))
   env_cfg.gait_action_scales = cfg.get("gait_scales", "swing")
   return env_cfg
@@ -602,15 +610,16 @@ def train(cfg: ml_collections.ConfigDict, out, resume: bool = False, progress: b
   return setup_params(ts), last["eval"]
 
 
-def load(walk_checkpoint, target_checkpoint, setup_checkpoint):
-  """(system.Setup with the trained setup policy, system env) for evaluation."""
+def load(walk_checkpoint, target_checkpoint, setup_checkpoint, heading_hold=None):
+  """(system.Setup with the trained setup policy, system env) for evaluation (`heading_hold`:
+  system.env_config's)."""
   manifest = checkpoints.read_manifest(setup_checkpoint)
   cfg = ml_collections.ConfigDict(manifest["config"])
   if cfg.get("kind") != "setup":
     raise ValueError(f"{setup_checkpoint} holds a {cfg.get('kind', 'walk')} policy, not a setup policy")
   cfg.walk_checkpoint, cfg.target_checkpoint = str(walk_checkpoint), str(target_checkpoint)
   frozen, walk_params, walk_cfg, target_cfg, _ = load_frozen(cfg)
-  system_env = env_lib.BipedEnv(system_env_config(cfg, walk_cfg, target_cfg))
+  system_env = env_lib.BipedEnv(system_env_config(cfg, walk_cfg, target_cfg, heading_hold))
   nets = make_networks(system_env, walk_cfg, target_cfg)
   like = initial_params(cfg, nets, walk_params, jax.random.PRNGKey(0))
   normalizer, policy, _ = checkpoints.load(setup_checkpoint, like=like)

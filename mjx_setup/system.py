@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import ml_collections
 import numpy as np
 
+from mjx_setup import actuation
 from mjx_setup import controller
 from mjx_setup import curriculum as curriculum_lib
 from mjx_setup import env as env_lib
@@ -31,9 +32,10 @@ from mjx_setup import training
 ALWAYS_SWITCH_LOGIT = 20.0
 
 
-def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.ConfigDict
-               ) -> ml_collections.ConfigDict:
-  """The system env config from the walk and target run configs (see the module docstring)."""
+def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.ConfigDict,
+               heading_hold=None) -> ml_collections.ConfigDict:
+  """The system env config from the walk and target run configs (see the module docstring), with
+  the walk's heading hold `(stance, swing)` if given (else the walk run's own; env.py)."""
   if walk_cfg.env.actuation.to_dict() != target_cfg.env.actuation.to_dict():
     raise ValueError(f"the walk and target policies act differently ({walk_cfg.env.actuation} vs "
                      f"{target_cfg.env.actuation}); a switching system needs one action space")
@@ -55,6 +57,9 @@ def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.C
   # switch) as well as tau_theta. At the first tau_theta the robot is landing, still moving, and
   # the walk policy fell from there in 92% of runs (README, "The jump target policy").
   cfg.handback_phase = 1.0
+  if heading_hold is not None:
+    cfg.heading_hold = actuation.default_heading_hold()
+    cfg.heading_hold.stance, cfg.heading_hold.swing = (float(g) for g in heading_hold)
   return cfg
 
 
@@ -94,8 +99,9 @@ def role_indices(names) -> tuple:
   return tuple(out)
 
 
-def load(walk_checkpoint, target_checkpoint):
-  """(Setup, system env) of "No Setup Policy" from the walk and target policies' checkpoints."""
+def load(walk_checkpoint, target_checkpoint, heading_hold=None):
+  """(Setup, system env) of "No Setup Policy" from the walk and target policies' checkpoints
+  (`heading_hold`: env_config's)."""
   (walk_norm, walk_pi, _), walk_cfg, _ = training.load_params(walk_checkpoint)
   (target_norm, target_pi, _), target_cfg, _ = training.load_params(target_checkpoint)
   for name, cfg in (("walk", walk_cfg), ("target", target_cfg)):
@@ -106,7 +112,7 @@ def load(walk_checkpoint, target_checkpoint):
   policies = controller.stack((walk_norm, controller.with_switch_output(walk_pi)), setup,
                               (target_norm, controller.with_switch_output(target_pi)))
   p = walk_cfg.ppo
-  env = env_lib.BipedEnv(env_config(walk_cfg, target_cfg))
+  env = env_lib.BipedEnv(env_config(walk_cfg, target_cfg, heading_hold))
   nets = networks.make_ppo_networks(
       env.observation_size, env.action_size, training._normalizer(walk_cfg),
       policy_hidden_layer_sizes=tuple(p.policy_hidden), value_hidden_layer_sizes=tuple(p.value_hidden),

@@ -4,6 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mjx_setup import controller
 from mjx_setup import env as E
 from mjx_setup import robot
 from mjx_setup import robot_state as RS
@@ -211,6 +212,35 @@ def test_gait_amplitude_action_scales_the_walk_gaits_swing():
   assert not np.allclose(np.asarray(stood), np.asarray(plain_q))
   with pytest.raises(ValueError, match="'jump'"):
     E.make(gait_amplitude_action=True, reference=dict(motion="jump", duration=1.6, time_scale=1.0))
+
+
+def test_heading_hold_steers_only_the_walk_role_and_only_when_turned():
+  """With a heading hold, a turned robot's step after a hand-back differs under the default role
+  from the same step under another role, or before any hand-back (which the hold leaves alone);
+  facing the course, the two are the same."""
+  cfg = E.default_config()
+  cfg.actuation.mode, cfg.depth = "pd_residual", "off"
+  cfg.heading_hold.stance, cfg.heading_hold.swing = 0.2, 0.2
+  env = E.BipedEnv(cfg)
+  step = jax.jit(env.step)
+  turned = jax.jit(env.reset)(jax.random.PRNGKey(6))
+  assert abs(float(RS.yaw_of(turned.pipeline_state.data.qpos[3:7]))) > 0.05
+  facing = turned.replace(pipeline_state=turned.pipeline_state.replace(
+      data=turned.pipeline_state.data.replace(
+          qpos=turned.pipeline_state.data.qpos.at[3:7].set(jnp.array([1.0, 0.0, 0.0, 0.0])))))
+
+  def qpos_after(start, role, returned=True):
+    start = start.replace(info={**start.info, "role": jnp.asarray(role, jnp.int32),
+                                "returned": jnp.asarray(returned)})
+    return np.asarray(step(start, jnp.zeros(12)).pipeline_state.data.qpos)
+
+  unsteered = qpos_after(turned, controller.SETUP)
+  assert not np.allclose(qpos_after(turned, controller.DEFAULT), unsteered)
+  np.testing.assert_array_equal(qpos_after(turned, controller.DEFAULT, returned=False), unsteered)
+  np.testing.assert_array_equal(qpos_after(facing, controller.DEFAULT),
+                                qpos_after(facing, controller.SETUP))
+  with pytest.raises(ValueError, match="'torque'"):
+    E.make(heading_hold=dict(stance=0.2, swing=0.0))
 
 
 def test_gait_action_scaling_the_residual_blends_the_walk_with_a_stance_hold():

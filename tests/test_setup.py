@@ -299,6 +299,16 @@ def test_setup_training_runs_past_the_goal_and_evaluation_ends_there(tmp_path):
   for env_cfg in (setup_ppo.training_env_config(cfg, walk_cfg, target_cfg),
                   setup_ppo.system_env_config(cfg, walk_cfg, target_cfg)):
     assert (env_cfg.gait_amplitude_action, env_cfg.gait_action_scales) == (True, "swing_and_residual")
+  # So does the walk's heading hold after the hand-back (off by default, as the walk run's).
+  assert not setup_ppo.system_env_config(cfg, walk_cfg, target_cfg).heading_hold.stance
+  cfg.heading_hold = (0.2, 0.1)
+  for env_cfg in (setup_ppo.training_env_config(cfg, walk_cfg, target_cfg),
+                  setup_ppo.system_env_config(cfg, walk_cfg, target_cfg)):
+    assert env_cfg.heading_hold.to_dict() == dict(stance=0.2, swing=0.1, from_handback=True)
+  cfg.heading_hold = (0.2, -0.1)
+  with pytest.raises(ValueError, match=r"heading_hold .* got \(0.2, -0.1\)"):
+    setup_ppo.check_config(cfg)
+  cfg.heading_hold = (0.0, 0.0)
   cfg.gait_scales = "stride"
   with pytest.raises(ValueError, match="'stride'"):
     setup_ppo.check_config(cfg)
@@ -352,7 +362,7 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
   _, out, _, tmp = setup_run
   assert eval_cli.main(["single", "--terrain", "jump", "--checkpoint", str(out / "latest"),
                         "--episodes", "2", "--horizon", "16", "--out", str(tmp / "results"),
-                        "--sampled-roles", "walk,setup", "--json",
+                        "--sampled-roles", "walk,setup", "--json", "--heading-hold", "0.2", "0.1",
                         "--save-states", str(tmp / "states.npz"), "--save-states-every", "1"]) == 0
   report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
   # The setup policy's states, relative to the block: before it, standing height above the ground.
@@ -364,10 +374,12 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
   for row in ("setup", "no_setup"):
     assert set(report[row]) >= {"success", "distance", "switched", "mean_switch_x"}
   assert report["env_steps"] == 96
+  assert report["heading_hold"] == dict(stance=0.2, swing=0.1, from_handback=True)
   table = (tmp / "results" / "single_jump.md").read_text()
   assert "No Setup Policy" in table and "82.2" in table and "1.5" in table
   assert "successes / runs by start" in table
   written = json.loads((tmp / "results" / "single_jump.json").read_text())
+  assert written["settings"]["heading_hold"] == report["heading_hold"]
   starts = {row: [r["start"] for r in written["runs"][row]] for row in ("setup", "no_setup")}
   assert starts["setup"] == starts["no_setup"] and all(0.0 <= s <= 2.2 for s in starts["setup"])
   assert sum(b["runs"] for b in written["by_start"]["setup"]) == 2

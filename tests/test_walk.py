@@ -162,6 +162,34 @@ def test_motor_command_modes():
     actuation.check(p)
 
 
+def test_heading_hold_turns_the_stance_hip_back_and_points_the_swing_foot():
+  """heading_held moves only the hip-yaw targets, by +stance * yaw (stance leg) and -swing * yaw
+  (swing leg), NumPy and jax alike; the config check names a bad gain or an action space without
+  PD targets."""
+  hold = actuation.default_heading_hold()
+  hold.stance, hold.swing = 0.2, 0.3
+  ref = np.linspace(-0.5, 0.5, 12).astype(np.float32)
+  right_swings = np.array([1.0, 0.0])
+  got = actuation.heading_held(ref, 0.4, right_swings, hold)
+  hip = {side: robot.JOINTS.index(f"{side}_hip_z") for side in robot.SIDES}
+  want = ref.copy()
+  want[hip["right"]] -= 0.3 * 0.4     # the swing foot points back toward the course
+  want[hip["left"]] += 0.2 * 0.4      # the stance hip turns the pelvis back
+  np.testing.assert_allclose(got, want, atol=1e-7)
+  np.testing.assert_array_equal(actuation.heading_held(ref, 0.0, right_swings, hold), ref)
+  np.testing.assert_allclose(np.asarray(actuation.heading_held(jnp.asarray(ref), jnp.float32(0.4),
+                                                               jnp.asarray(right_swings), hold)),
+                             got, atol=1e-6)
+  params = actuation.default_params()
+  params.mode = "pd_residual"
+  actuation.check_heading_hold(hold, params)
+  with pytest.raises(ValueError, match="'torque'"):
+    actuation.check_heading_hold(hold, actuation.default_params())
+  hold.swing = -0.1
+  with pytest.raises(ValueError, match="-0.1"):
+    actuation.check_heading_hold(hold, params)
+
+
 @pytest.fixture(scope="module")
 def flat_env():
   """The walk policy's actuation: PD offsets from the expert motion (zero action = follow it)."""
