@@ -227,8 +227,7 @@ def single(args):
               "target_checkpoint": str(target), "env_steps": manifest.get("env_steps"),
               "terrain": args.terrain, "seed": args.seed, "horizon": horizon,
               "sampled_roles": [system.SAMPLED_NAMES[r] for r in sampled],
-              "heading_hold": (env.config.get("heading_hold") or
-                               actuation.default_heading_hold()).to_dict()}
+              "heading_hold": actuation.heading_hold_of(env.config).to_dict()}
   paths = results.write_single(args.out or checkpoint.resolve().parent, args.terrain, rows, runs,
                                settings)
   print(paths["md"].read_text(), end="")
@@ -241,7 +240,7 @@ def single(args):
           "states of the setup policy)")
   report = {**rows, **settings}
   if args.record:   # (the heading hold's result beside the paper's system, not over it)
-    held = settings["heading_hold"]["stance"] or settings["heading_hold"]["swing"]
+    held = actuation.heading_hold_on(actuation.heading_hold_of(env.config))
     checkpoints.record(checkpoint, "evaluation_single_heading_hold" if held else "evaluation_single",
                        report)
   if args.json:

@@ -52,6 +52,15 @@ def default_heading_hold() -> ml_collections.ConfigDict:
   ))
 
 
+def heading_hold_of(env_config) -> ml_collections.ConfigDict:
+  """An env config's heading hold (configs saved before it existed have none: off)."""
+  return env_config.get("heading_hold") or default_heading_hold()
+
+
+def heading_hold_on(hold) -> bool:
+  return bool(hold.stance or hold.swing)
+
+
 def check(params) -> None:
   if params.mode not in MODES:
     raise ValueError(f"unknown actuation mode {params.mode!r}; expected one of {list(MODES)}")
@@ -61,7 +70,7 @@ def check_heading_hold(hold, params) -> None:
   for key in ("stance", "swing"):
     if not hold[key] >= 0.0:
       raise ValueError(f"heading_hold.{key} must be >= 0 (rad per rad), got {hold[key]}")
-  if (hold.stance or hold.swing) and params.mode != "pd_residual":
+  if heading_hold_on(hold) and params.mode != "pd_residual":
     raise ValueError(f"a heading hold moves the PD targets; actuation mode {params.mode!r} has none")
 
 

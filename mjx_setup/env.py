@@ -155,8 +155,7 @@ def _check_config(config):
     raise ValueError(f"substeps={config.substeps} must divide {DEPTH_EVERY} (20 Hz depth at 120 Hz)")
   rewards_lib.get(config.reward.name)
   actuation_lib.check(config.actuation)
-  actuation_lib.check_heading_hold(config.get("heading_hold", actuation_lib.default_heading_hold()),
-                                   config.actuation)
+  actuation_lib.check_heading_hold(actuation_lib.heading_hold_of(config), config.actuation)
   reference_lib.motion(config.reference)
   check_gait_action_scales(config.get("gait_action_scales", "swing"))
   if config.get("gait_amplitude_action", False) and config.reference.get("motion", "walk") != "walk":
@@ -206,8 +205,8 @@ class BipedEnv(Env):
     self._gait_action = bool(config.get("gait_amplitude_action", False))
     self._stance = reference_lib.stance(config.reference) if self._gait_action else None
     self._gait_scales_residual = config.get("gait_action_scales", "swing") == "swing_and_residual"
-    hold = config.get("heading_hold", actuation_lib.default_heading_hold())
-    self._heading_hold = hold if (hold.stance or hold.swing) else None
+    hold = actuation_lib.heading_hold_of(config)
+    self._heading_hold = hold if actuation_lib.heading_hold_on(hold) else None
     data = mujoco.MjData(self.mj_model)
     self._data0 = mjx.put_data(self.mj_model, data)
     self._start_states = (start_states_lib.load(config.start_states, self.mj_model.nq, self.mj_model.nv)

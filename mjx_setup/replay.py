@@ -45,7 +45,7 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
   advance_fn = jax.jit(lambda phase, flipped, swing: motion.advance(phase, env.dt, cfg.reference,
                                                                     flipped, swing))
   qj, vj = env.idx.qpos_joints, env.idx.qvel_joints
-  hold = cfg.get("heading_hold") or actuation.default_heading_hold()
+  hold = actuation.heading_hold_of(cfg)
   geoms = np.asarray(env.idx.contact_geoms)
   out = {k: np.zeros(episodes) for k in ("success", "distance", "fell", "steps", "speed", "end_x",
                                           "start_x", "end_y", "end_yaw")}
@@ -65,7 +65,7 @@ def replay(env: env_lib.BipedEnv, policy: export.NumpyPolicy, key, episodes: int
         trajectory.append(data.qpos.copy())
       action, ref = policy(vec[None], depth[None])[0], np.asarray(ref_fn(phase))
       # The env's heading hold, where it acts on a walk alone (which never hands back).
-      if (hold.stance or hold.swing) and not hold.get("from_handback", True):
+      if actuation.heading_hold_on(hold) and not hold.get("from_handback", True):
         ref = actuation.heading_held(ref, float(robot_state.yaw_of(data.qpos[3:7])), swing, hold)
       for _ in range(cfg.substeps):   # the motor command is feedback at the physics rate, as in MJX
         data.ctrl[:] = actuation.motor_command(action, ref, data.qpos[qj], data.qvel[vj],
