@@ -20,7 +20,8 @@ each run records its start, whether and where it switched, whether the target ha
 and where it ended (y, heading). The setup policy's switch is sampled there, its
 torques the mean, unless --sampled-roles says otherwise. --heading-hold STANCE SWING steers the walk
 policy back toward the course heading once the target has handed back to it (not in the paper;
-README, "Heading hold"). Writes single_<terrain>.md/.json/.png to --out.
+README, "Heading hold"); --start-x-from feet measures the start distance from the feet instead of
+the base (README, "Start distance"). Writes single_<terrain>.md/.json/.png to --out.
 With --json the last stdout line is {"success": %, "distance": %, ...} (target: with "no_setup"
 {"success": %, "distance": %} and "value_check" when asked; single: {"setup": {...}, "no_setup":
 {...}}).
@@ -75,6 +76,12 @@ def parse_args(argv=None):
                       "toward the course heading, STANCE (stance leg) and SWING (swing leg) rad "
                       "per rad of heading, both >= 0 (not in the paper; default: the setup run's "
                       "config, 0 0 = off; README \"Heading hold\")")
+  p.add_argument("--start-x-from", choices=("base", "feet"), default=None,
+                 help="single: what the paper's start distance (0-2.2 m before the block) measures: "
+                      "'base', the base's x (the nearest ~0.24 m of starts then stand the robot on "
+                      "the block's edge), or 'feet', the gap from the foremost point of the feet to "
+                      "the foot of the block's face (default: the setup run's config, else 'base'; "
+                      "README \"Start distance\")")
   p.add_argument("--out", type=pathlib.Path, default=None,
                  help="single: directory for the results table (default: the checkpoint's run directory)")
   p.add_argument("--value-check", action="store_true",
@@ -114,8 +121,9 @@ def main(argv=None):
   if args.assist and args.walk_checkpoint is not None:
     raise ValueError("--assist applies to the policy alone, not to the No Setup row "
                      "(--walk-checkpoint)")
-  if args.heading_hold is not None and args.kind != "single":
-    raise ValueError(f"--heading-hold goes with single, not {args.kind}")
+  for flag, value in (("--heading-hold", args.heading_hold), ("--start-x-from", args.start_x_from)):
+    if value is not None and args.kind != "single":
+      raise ValueError(f"{flag} goes with single, not {args.kind}")
   if args.kind == "walk" and args.walk_checkpoint is not None:
     raise ValueError("--walk-checkpoint goes with target (the No Setup Policy row), not walk")
   checkpoint = args.checkpoint or pathlib.Path("runs") / (
@@ -205,9 +213,11 @@ def single(args):
   roles = "switch" if args.sampled_roles is None else args.sampled_roles
   sampled = system.role_indices([r for r in roles.split(",") if r])
   rows, episodes, runs = {}, {}, {}
-  hold = tuple(args.heading_hold or cfg.get("heading_hold", (0.0, 0.0)))   # both rows alike
-  for row, (setup, env) in (("no_setup", system.load(walk, target, hold)),
-                            ("setup", setup_ppo.load(walk, target, checkpoint, hold))):
+  # Both rows alike: the same heading hold and the same starts.
+  hold = tuple(args.heading_hold or cfg.get("heading_hold", (0.0, 0.0)))
+  start_x_from = args.start_x_from or cfg.get("start_x_from", "base")
+  for row, (setup, env) in (("no_setup", system.load(walk, target, hold, start_x_from)),
+                            ("setup", setup_ppo.load(walk, target, checkpoint, hold, start_x_from))):
     setup = setup._replace(sampled=sampled)
     record = start_states.recorder(env.grid) if args.save_states and row == "setup" else None
     episodes[row], switches = system.rollout(env, setup, key, args.episodes, horizon, record)
@@ -227,7 +237,8 @@ def single(args):
               "target_checkpoint": str(target), "env_steps": manifest.get("env_steps"),
               "terrain": args.terrain, "seed": args.seed, "horizon": horizon,
               "sampled_roles": [system.SAMPLED_NAMES[r] for r in sampled],
-              "heading_hold": actuation.heading_hold_of(env.config).to_dict()}
+              "heading_hold": actuation.heading_hold_of(env.config).to_dict(),
+              "start_x_from": env.config.start_x_from}
   paths = results.write_single(args.out or checkpoint.resolve().parent, args.terrain, rows, runs,
                                settings)
   print(paths["md"].read_text(), end="")
@@ -239,10 +250,10 @@ def single(args):
     print(f"wrote {start_states.save(args.save_states, snapshots)} ({len(snapshots.qpos)} start "
           "states of the setup policy)")
   report = {**rows, **settings}
-  if args.record:   # (the heading hold's result beside the paper's system, not over it)
+  if args.record:   # (a heading hold's or feet-start result beside the paper's system, not over it)
     held = actuation.heading_hold_on(actuation.heading_hold_of(env.config))
-    checkpoints.record(checkpoint, "evaluation_single_heading_hold" if held else "evaluation_single",
-                       report)
+    checkpoints.record(checkpoint, "evaluation_single" + ("_heading_hold" if held else "")
+                       + ("_feet_start" if start_x_from == "feet" else ""), report)
   if args.json:
     import json
     print(json.dumps(report))

@@ -74,6 +74,10 @@ def parse_args(argv=None):
                       "toward the course heading, STANCE (stance leg) and SWING (swing leg) rad "
                       "per rad of heading, both >= 0 (not in the paper; default 0 0, off; README "
                       "\"Heading hold\")")
+  p.add_argument("--start-x-from", default=None, choices=("base", "feet"),
+                 help="setup: what the paper's start distance (0-2.2 m before the block) measures, "
+                      "in training and its evaluations: the base's x (default) or the gap from the "
+                      "feet to the block (README \"Start distance\")")
   p.add_argument("--no-extended-reward", action="store_true",
                  help="setup: do not add the reward after the switch to the switching step (ablation)")
   p.add_argument("--extend-until", default=None, choices=("episode", "handback"),
@@ -119,6 +123,8 @@ def setup_config(args):
     cfg.gait_scales = args.gait_scales
   if args.heading_hold is not None:
     cfg.heading_hold = tuple(args.heading_hold)
+  if args.start_x_from is not None:
+    cfg.start_x_from = args.start_x_from
   if args.no_extended_reward:
     cfg.reward.extended = False
   if args.extend_until is not None:
@@ -135,7 +141,7 @@ def main(argv=None):
     raise ValueError(f"{args.kind} needs --terrain (one of: {', '.join(training.TARGET_TERRAINS)})")
   if args.kind != "setup":
     for flag in ("walk_checkpoint", "target_checkpoint", "reward", "no_init", "gait_control",
-                 "gait_scales", "heading_hold", "no_extended_reward", "extend_until",
+                 "gait_scales", "heading_hold", "start_x_from", "no_extended_reward", "extend_until",
                  "reset_switch_prob"):
       if getattr(args, flag) not in (None, False):
         raise ValueError(f"--{flag.replace('_', '-')} applies to setup only")

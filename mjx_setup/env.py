@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 import mujoco
+import numpy as np
 from brax.envs.base import Env, State, Wrapper
 from brax.envs.wrappers import training as brax_training
 from flax import struct
@@ -56,6 +57,11 @@ from mjx_setup import terrain as terrain_lib
 PHYSICS_DT = 1.0 / 120.0
 DEPTH_EVERY = 6   # physics steps per depth frame: 120 Hz / 20 Hz
 GAIT_ACTION_SCALES = ("swing", "swing_and_residual")   # config.gait_action_scales
+START_X_FROM = ("base", "feet")   # config.start_x_from
+# Points of the standing footprint (x forward, y left of the base, m): the reset stands the robot
+# on the highest terrain under them; x reaches from the heels to past the toe spheres.
+FOOTPRINT = tuple(np.meshgrid(np.array([-0.1, 0.0, 0.18], np.float32),
+                              np.array([-0.15, 0.0, 0.15], np.float32)))
 
 
 def check_gait_action_scales(scales, key: str = "config.gait_action_scales") -> None:
@@ -85,6 +91,12 @@ def default_config() -> ml_collections.ConfigDict:
       difficulty=1.0,            # in [0, 1]; 1 is the paper's terrain (0.5 m block)
       substeps=2,                # physics steps per policy step: 60 Hz control
       start_x=terrain_lib.START_X_RANGE,   # m before the (first) artifact, uniform (paper)
+      # What start_x measures (the paper does not say): "base", the base's x before the artifact's
+      # start (the port's reading so far), or "feet", the gap from the footprint's foremost point
+      # (turned by the start yaw) to the foot of the artifact's front face, one grid cell before
+      # its start. Read as "base", the nearest ~0.24 m of starts put the toes over a block, and the
+      # reset stands the robot on its edge (README, "Setup policies", session 28).
+      start_x_from="base",
       start_y=0.6,               # |y| <= 0.6 m, uniform (paper)
       start_yaw=0.3,             # |yaw| <= 0.3 rad, uniform (paper)
       # Start-state randomisation (0: the nominal stance at rest). A target policy trained from the
@@ -169,6 +181,9 @@ def _check_config(config):
   for key in ("start_x_focus_share", "start_states_share"):
     if not 0.0 <= config.get(key, 0.0) <= 1.0:
       raise ValueError(f"config.{key} must be in [0, 1], got {config.get(key)}")
+  if config.get("start_x_from", "base") not in START_X_FROM:
+    raise ValueError(f"config.start_x_from must be one of {START_X_FROM}, got "
+                     f"{config.get('start_x_from')!r}")
   focus = config.get("start_x_focus", (0.0, 0.0))
   if config.get("start_x_focus_share", 0.0) > 0.0 and not (
       len(focus) == 2 and config.start_x[0] <= focus[0] <= focus[1] <= config.start_x[1]):
@@ -254,14 +269,16 @@ class BipedEnv(Env):
       focused = jax.random.uniform(k_focus, (), minval=cfg.start_x_focus[0],
                                    maxval=cfg.start_x_focus[1])
       before = jnp.where(jax.random.uniform(k_use) < cfg.start_x_focus_share, focused, before)
-    x = terrain.artifact_start[0] - before
     y = jax.random.uniform(ky, (), minval=-cfg.start_y, maxval=cfg.start_y)
     yaw = jax.random.uniform(kyaw, (), minval=-cfg.start_yaw, maxval=cfg.start_yaw)
-    # Stand on the highest point under the feet, just touching.
-    fx, fy = jnp.meshgrid(jnp.array([-0.1, 0.0, 0.18]), jnp.array([-0.15, 0.0, 0.15]))
     cy, sy = jnp.cos(yaw), jnp.sin(yaw)
-    ground = terrain_lib.height_at(terrain.heights, self.grid, x + cy * fx - sy * fy,
-                                   y + sy * fx + cy * fy).max()
+    fx, fy = FOOTPRINT
+    ahead = cy * fx - sy * fy          # the footprint's points, x from the base, at this yaw
+    if cfg.get("start_x_from", "base") == "feet":
+      before = before + ahead.max() + self.grid.cell
+    x = terrain.artifact_start[0] - before
+    # Stand on the highest point under the feet, just touching.
+    ground = terrain_lib.height_at(terrain.heights, self.grid, x + ahead, y + sy * fx + cy * fy).max()
     qpos = self._data0.qpos.at[0:3].set(jnp.stack([x, y, ground + robot.STAND_HEIGHT + 0.002]))
     qpos = qpos.at[3:7].set(jnp.stack([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]))
     qvel = jnp.zeros_like(self._data0.qvel)

@@ -16,13 +16,15 @@ START_BINS = (0.0, 0.2, 0.35, 0.9, 1.5, 2.2)
 
 def by_start(runs: dict, edges: tuple = START_BINS) -> dict:
   """{row: [{from, to, runs, succeeded}]}: the per-run records' successes by their start distance
-  (`start`, m before the artifact), in bins [from, to) (the last includes its end)."""
+  (`start`, m from the base to the artifact), in bins [from, to) (the last includes its end, and
+  reaches the farthest start: measured from the feet, env `start_x_from`, the bases start farther)."""
   out = {}
   for row, records in runs.items():
+    row_edges = (*edges[:-1], max([edges[-1]] + [r["start"] for r in records]))
     bins = []
-    for lo, hi in zip(edges[:-1], edges[1:]):
+    for lo, hi in zip(row_edges[:-1], row_edges[1:]):
       inside = [r for r in records
-                if lo <= r["start"] < hi or (hi == edges[-1] and r["start"] == hi)]
+                if lo <= r["start"] < hi or (hi == row_edges[-1] and r["start"] == hi)]
       bins.append({"from": lo, "to": hi, "runs": len(inside),
                    "succeeded": sum(bool(r["success"]) for r in inside)})
     out[row] = bins
@@ -32,7 +34,7 @@ def by_start(runs: dict, edges: tuple = START_BINS) -> dict:
 def by_start_markdown(binned: dict) -> str:
   """`by_start` as a Markdown table: successes / runs per start-distance bin and row."""
   edges = next(iter(binned.values()))
-  lines = ["| successes / runs by start (m before the block) | "
+  lines = ["| successes / runs by start (base, m before the block) | "
            + " | ".join(f"{b['from']:g}-{b['to']:g}" for b in edges) + " |",
            "|---|" + "---|" * len(edges)]
   for row, bins in binned.items():

@@ -95,6 +95,9 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
       # `heading_hold`, actuation.heading_held; not in the paper, whose walk has no heading
       # input); (0, 0): off, the walk policy as it is.
       heading_hold=(0.0, 0.0),
+      # What the start distance measures, training and the evaluations in it (env
+      # `start_x_from`): "base" (the shipped run) or "feet" (no start with the toes over the block).
+      start_x_from="base",
       reward=setup_rewards.default_params(),
       ppo=ml_collections.ConfigDict(dict(
           num_timesteps=16_000_000,   # env steps (all roles); the shipped run went on to 30.00M
@@ -140,6 +143,9 @@ def check_config(cfg) -> None:
   hold = tuple(cfg.get("heading_hold", (0.0, 0.0)))
   if len(hold) != 2 or not min(hold) >= 0.0:
     raise ValueError(f"heading_hold must be (stance, swing) gains >= 0, got {hold}")
+  if cfg.get("start_x_from", "base") not in env_lib.START_X_FROM:
+    raise ValueError(f"start_x_from must be one of {env_lib.START_X_FROM}, got "
+                     f"{cfg.get('start_x_from')!r}")
   p = cfg.ppo
   system.role_indices(p.eval_sampled_roles)
   if p.num_envs % p.num_minibatches:
@@ -272,11 +278,14 @@ def loss(params: brax_losses.PPONetworkParams, normalizer, batch: Batch, key, ne
                      transitions=jnp.sum(mask), kl_approx=_masked_mean(-jnp.log(ratio), mask))
 
 
-def system_env_config(cfg, walk_cfg, target_cfg, heading_hold=None) -> ml_collections.ConfigDict:
+def system_env_config(cfg, walk_cfg, target_cfg, heading_hold=None,
+                      start_x_from=None) -> ml_collections.ConfigDict:
   """The setup policy's system env: system.env_config with the walk's heading hold (`heading_hold`,
-  else the run's) and its gait action if `gait_control` (scaling what `gait_scales` names)."""
+  else the run's), the run's `start_x_from` unless given, and its gait action if `gait_control`
+  (scaling what `gait_scales` names)."""
   hold = heading_hold if heading_hold is not None else tuple(cfg.get("heading_hold", (0.0, 0.0)))
-  env_cfg = system.env_config(walk_cfg, target_cfg, hold)
+  env_cfg = system.env_config(walk_cfg, target_cfg, hold,
+                              start_x_from or cfg.get("start_x_from", "base"))
   env_cfg.gait_amplitude_action = bool(cfg.get("gait_control", False))
   env_cfg.gait_action_scales = cfg.get("gait_scales", "swing")
   return env_cfg
@@ -610,16 +619,18 @@ def train(cfg: ml_collections.ConfigDict, out, resume: bool = False, progress: b
   return setup_params(ts), last["eval"]
 
 
-def load(walk_checkpoint, target_checkpoint, setup_checkpoint, heading_hold=None):
-  """(system.Setup with the trained setup policy, system env) for evaluation (`heading_hold`:
-  system.env_config's)."""
+def load(walk_checkpoint, target_checkpoint, setup_checkpoint, heading_hold=None,
+         start_x_from=None):
+  """(system.Setup with the trained setup policy, system env) for evaluation (`heading_hold`,
+  `start_x_from`: system_env_config's)."""
   manifest = checkpoints.read_manifest(setup_checkpoint)
   cfg = ml_collections.ConfigDict(manifest["config"])
   if cfg.get("kind") != "setup":
     raise ValueError(f"{setup_checkpoint} holds a {cfg.get('kind', 'walk')} policy, not a setup policy")
   cfg.walk_checkpoint, cfg.target_checkpoint = str(walk_checkpoint), str(target_checkpoint)
   frozen, walk_params, walk_cfg, target_cfg, _ = load_frozen(cfg)
-  system_env = env_lib.BipedEnv(system_env_config(cfg, walk_cfg, target_cfg, heading_hold))
+  system_env = env_lib.BipedEnv(system_env_config(cfg, walk_cfg, target_cfg, heading_hold,
+                                                  start_x_from))
   nets = make_networks(system_env, walk_cfg, target_cfg)
   like = initial_params(cfg, nets, walk_params, jax.random.PRNGKey(0))
   normalizer, policy, _ = checkpoints.load(setup_checkpoint, like=like)

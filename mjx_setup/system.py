@@ -1,7 +1,8 @@
 """The switching system: walk policy, setup policy and target policy on one terrain, per env.
 
 `env_config` builds the system's env: the walk policy's env on the target's terrain at full
-difficulty, from the paper's start distribution (0-2.2 m before the artifact), success = reaching
+difficulty, from the paper's start distribution (0-2.2 m before the artifact, measured from the
+base or from the feet: env.py's `start_x_from`), success = reaching
 the goal past it; the expert motion under the PD residual is the walk gait while the default or
 setup policy acts and the target's motion (its own clock, restarted at the switch) while the target
 acts. `rollout` runs N episodes in one jitted batch, every step choosing each env's role with the
@@ -33,9 +34,10 @@ ALWAYS_SWITCH_LOGIT = 20.0
 
 
 def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.ConfigDict,
-               heading_hold=None) -> ml_collections.ConfigDict:
+               heading_hold=None, start_x_from: str = "base") -> ml_collections.ConfigDict:
   """The system env config from the walk and target run configs (see the module docstring), with
-  the walk's heading hold `(stance, swing)` if given (else the walk run's own; env.py)."""
+  the walk's heading hold `(stance, swing)` if given (else the walk run's own) and what the start
+  distance measures, `start_x_from` (env.py's "base" or "feet")."""
   if walk_cfg.env.actuation.to_dict() != target_cfg.env.actuation.to_dict():
     raise ValueError(f"the walk and target policies act differently ({walk_cfg.env.actuation} vs "
                      f"{target_cfg.env.actuation}); a switching system needs one action space")
@@ -43,6 +45,7 @@ def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.C
   cfg.terrain = target_cfg.env.terrain
   cfg.difficulty = 1.0
   cfg.start_x = terrain_lib.START_X_RANGE
+  cfg.start_x_from = start_x_from
   # The paper's starts only: a walk policy fine-tuned from snapshots (its env's start_states) must
   # not carry them into the system, where half the runs would then start past the block.
   cfg.start_states, cfg.start_states_share = "", 0.0
@@ -99,9 +102,9 @@ def role_indices(names) -> tuple:
   return tuple(out)
 
 
-def load(walk_checkpoint, target_checkpoint, heading_hold=None):
+def load(walk_checkpoint, target_checkpoint, heading_hold=None, start_x_from: str = "base"):
   """(Setup, system env) of "No Setup Policy" from the walk and target policies' checkpoints
-  (`heading_hold`: env_config's)."""
+  (`heading_hold`, `start_x_from`: env_config's)."""
   (walk_norm, walk_pi, _), walk_cfg, _ = training.load_params(walk_checkpoint)
   (target_norm, target_pi, _), target_cfg, _ = training.load_params(target_checkpoint)
   for name, cfg in (("walk", walk_cfg), ("target", target_cfg)):
@@ -112,7 +115,7 @@ def load(walk_checkpoint, target_checkpoint, heading_hold=None):
   policies = controller.stack((walk_norm, controller.with_switch_output(walk_pi)), setup,
                               (target_norm, controller.with_switch_output(target_pi)))
   p = walk_cfg.ppo
-  env = env_lib.BipedEnv(env_config(walk_cfg, target_cfg, heading_hold))
+  env = env_lib.BipedEnv(env_config(walk_cfg, target_cfg, heading_hold, start_x_from))
   nets = networks.make_ppo_networks(
       env.observation_size, env.action_size, training._normalizer(walk_cfg),
       policy_hidden_layer_sizes=tuple(p.policy_hidden), value_hidden_layer_sizes=tuple(p.value_hidden),

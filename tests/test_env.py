@@ -58,6 +58,32 @@ def test_start_distribution(fns):
   assert np.abs(yaw).max() <= 0.3 + 1e-6 and yaw.std() > 0.08
 
 
+def test_start_distance_from_the_feet_keeps_every_start_on_the_floor_before_the_block(fns):
+  """Measured from the base (the default), the nearest starts put the toes over the block and the
+  reset stands the robot on its top; measured from the feet, every foot point is on the floor,
+  the gap from the foremost one to the foot of the block's face is the sampled distance, and y and
+  yaw are the same draws."""
+  keys = jax.random.split(jax.random.PRNGKey(8), 64)
+  base = fns["vreset"](keys).pipeline_state
+  feet_env = E.make(terrain="jump", difficulty=1.0, depth="off", start_x_from="feet")
+  feet = jax.jit(jax.vmap(feet_env.reset))(keys).pipeline_state
+  base_before = np.asarray(base.terrain.artifact_start[:, 0] - base.data.qpos[:, 0])
+  z = {name: np.asarray(s.data.qpos[:, 2]) - robot.STAND_HEIGHT for name, s in
+       (("base", base), ("feet", feet))}
+  assert (z["base"][base_before < 0.15] > 0.4).all() and (base_before < 0.15).sum() >= 2
+  np.testing.assert_allclose(z["feet"], 0.002, atol=1e-6)
+  yaw = np.asarray(jax.vmap(lambda q: RS.quat_to_euler(q)[2])(feet.data.qpos[:, 3:7]))
+  fx, fy = E.FOOTPRINT
+  foremost = feet.data.qpos[:, :1] + (np.cos(yaw)[:, None, None] * fx
+                                      - np.sin(yaw)[:, None, None] * fy).reshape(64, -1)
+  gap = np.asarray(feet.terrain.artifact_start[:, :1] - feet_env.grid.cell - foremost.max(axis=1,
+                                                                                   keepdims=True))
+  np.testing.assert_allclose(gap[:, 0], base_before, atol=1e-5)
+  np.testing.assert_array_equal(np.asarray(feet.data.qpos[:, 1:2]), np.asarray(base.data.qpos[:, 1:2]))
+  np.testing.assert_allclose(yaw, np.asarray(jax.vmap(lambda q: RS.quat_to_euler(q)[2])(
+      base.data.qpos[:, 3:7])), atol=1e-6)
+
+
 def test_start_noise_perturbs_the_stance_and_not_the_start_position(fns):
   noisy = E.make(terrain="jump", difficulty=1.0, depth="off", start_joint_noise=0.1,
                  start_velocity_noise=0.2)
@@ -404,6 +430,7 @@ def test_sequence_env_resets_before_the_first_artifact():
     (dict(substeps=4), "substeps=4"),
     (dict(colour="red"), "colour"),
     (dict(start_joint_noise=-0.1), "start_joint_noise"),
+    (dict(start_x_from="toes"), "start_x_from must be one of .* got 'toes'"),
 ])
 def test_bad_config_is_named(overrides, match):
   with pytest.raises(ValueError, match=match):

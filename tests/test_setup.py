@@ -309,6 +309,17 @@ def test_setup_training_runs_past_the_goal_and_evaluation_ends_there(tmp_path):
   with pytest.raises(ValueError, match=r"heading_hold .* got \(0.2, -0.1\)"):
     setup_ppo.check_config(cfg)
   cfg.heading_hold = (0.0, 0.0)
+  # And what the start distance measures (the base's x, as the shipped run, unless set).
+  assert setup_ppo.system_env_config(cfg, walk_cfg, target_cfg).start_x_from == "base"
+  cfg.start_x_from = "feet"
+  for env_cfg in (setup_ppo.training_env_config(cfg, walk_cfg, target_cfg),
+                  setup_ppo.system_env_config(cfg, walk_cfg, target_cfg)):
+    assert env_cfg.start_x_from == "feet"
+  assert setup_ppo.system_env_config(cfg, walk_cfg, target_cfg, start_x_from="base").start_x_from == "base"
+  cfg.start_x_from = "toes"
+  with pytest.raises(ValueError, match="start_x_from must be one of .* got 'toes'"):
+    setup_ppo.check_config(cfg)
+  cfg.start_x_from = "base"
   cfg.gait_scales = "stride"
   with pytest.raises(ValueError, match="'stride'"):
     setup_ppo.check_config(cfg)
@@ -363,6 +374,7 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
   assert eval_cli.main(["single", "--terrain", "jump", "--checkpoint", str(out / "latest"),
                         "--episodes", "2", "--horizon", "16", "--out", str(tmp / "results"),
                         "--sampled-roles", "walk,setup", "--json", "--heading-hold", "0.2", "0.1",
+                        "--start-x-from", "feet",
                         "--save-states", str(tmp / "states.npz"), "--save-states-every", "1"]) == 0
   report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
   # The setup policy's states, relative to the block: before it, standing height above the ground.
@@ -375,13 +387,17 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
     assert set(report[row]) >= {"success", "distance", "switched", "mean_switch_x"}
   assert report["env_steps"] == 96
   assert report["heading_hold"] == dict(stance=0.2, swing=0.1, from_handback=True)
+  assert report["start_x_from"] == "feet"
   table = (tmp / "results" / "single_jump.md").read_text()
   assert "No Setup Policy" in table and "82.2" in table and "1.5" in table
   assert "successes / runs by start" in table
   written = json.loads((tmp / "results" / "single_jump.json").read_text())
   assert written["settings"]["heading_hold"] == report["heading_hold"]
+  assert written["settings"]["start_x_from"] == "feet"
+  # Measured from the feet, the bases start 0.26-2.47 m before the block (toes 0.18-0.22 m ahead
+  # of the base, plus the one-cell foot of the block's face).
   starts = {row: [r["start"] for r in written["runs"][row]] for row in ("setup", "no_setup")}
-  assert starts["setup"] == starts["no_setup"] and all(0.0 <= s <= 2.2 for s in starts["setup"])
+  assert starts["setup"] == starts["no_setup"] and all(0.26 <= s <= 2.47 for s in starts["setup"])
   assert sum(b["runs"] for b in written["by_start"]["setup"]) == 2
   # 16 steps (0.27 s) from the paper's starts (|y| <= 0.6 m): each run ends beside its start (a
   # fall may twist it, so its heading is only checked to be an angle).
@@ -399,6 +415,10 @@ def test_successes_are_binned_by_start_distance():
   assert [(b["runs"], b["succeeded"]) for b in binned] == [(2, 1), (1, 1), (1, 0), (2, 2)]
   assert "| Setup Policy | 1 / 2 | 1 / 1 | 0 / 1 | 2 / 2 |" in results.by_start_markdown({"setup": binned})
   assert len(results.by_start(runs)["setup"]) == len(results.START_BINS) - 1
+  # Starts beyond the last edge (bases measured from the feet) fall in the last bin, which says so.
+  runs["setup"].append(dict(start=2.4, success=False))
+  last = results.by_start(runs, edges=(0.0, 0.35, 0.9, 1.5, 2.2))["setup"][-1]
+  assert (last["to"], last["runs"], last["succeeded"]) == (2.4, 3, 2)
 
 
 def load_script(name):

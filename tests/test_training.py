@@ -214,6 +214,7 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
     (["eval.py", "walk", "--checkpoint", "no/such/dir"], "no checkpoint at no/such/dir"),
     (["eval.py", "target", "--terrain", "jump", "--assist", "1.5"], "--assist must be in [0, 1], got 1.5"),
     (["eval.py", "walk", "--heading-hold", "0.2", "0.2"], "--heading-hold goes with single, not walk"),
+    (["eval.py", "walk", "--start-x-from", "feet"], "--start-x-from goes with single, not walk"),
     (["train.py", "setup", "--terrain", "jump", "--heading-hold", "-0.1", "0", "--print-config"],
      "heading_hold must be (stance, swing) gains >= 0, got (-0.1, 0.0)"),
     (["-m", "mjx_setup.export", "--checkpoint", "no/such/dir", "--out", "/tmp/x"],
