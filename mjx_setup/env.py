@@ -69,6 +69,11 @@ def check_gait_action_scales(scales, key: str = "config.gait_action_scales") -> 
     raise ValueError(f"unknown {key} {scales!r}; expected one of {GAIT_ACTION_SCALES}")
 
 
+def check_start_x_from(reading, key: str = "config.start_x_from") -> None:
+  if reading not in START_X_FROM:
+    raise ValueError(f"{key} must be one of {START_X_FROM}, got {reading!r}")
+
+
 def gait_scale(a):
   """The gait scale g = 1 + min(a, 0) of the gait action a in [-1, 1] (a >= 0: the full gait)."""
   return 1.0 + jnp.minimum(a, 0.0)
@@ -181,9 +186,7 @@ def _check_config(config):
   for key in ("start_x_focus_share", "start_states_share"):
     if not 0.0 <= config.get(key, 0.0) <= 1.0:
       raise ValueError(f"config.{key} must be in [0, 1], got {config.get(key)}")
-  if config.get("start_x_from", "base") not in START_X_FROM:
-    raise ValueError(f"config.start_x_from must be one of {START_X_FROM}, got "
-                     f"{config.get('start_x_from')!r}")
+  check_start_x_from(config.get("start_x_from", "base"))
   focus = config.get("start_x_focus", (0.0, 0.0))
   if config.get("start_x_focus_share", 0.0) > 0.0 and not (
       len(focus) == 2 and config.start_x[0] <= focus[0] <= focus[1] <= config.start_x[1]):

@@ -143,9 +143,7 @@ def check_config(cfg) -> None:
   hold = tuple(cfg.get("heading_hold", (0.0, 0.0)))
   if len(hold) != 2 or not min(hold) >= 0.0:
     raise ValueError(f"heading_hold must be (stance, swing) gains >= 0, got {hold}")
-  if cfg.get("start_x_from", "base") not in env_lib.START_X_FROM:
-    raise ValueError(f"start_x_from must be one of {env_lib.START_X_FROM}, got "
-                     f"{cfg.get('start_x_from')!r}")
+  env_lib.check_start_x_from(cfg.get("start_x_from", "base"), "start_x_from")
   p = cfg.ppo
   system.role_indices(p.eval_sampled_roles)
   if p.num_envs % p.num_minibatches:
