@@ -16,8 +16,8 @@ the target value function's TD error on its own states and on the walk policy's 
 single: the paper's single-terrain table, "No Setup Policy" and "Setup Policy" (the setup
 checkpoint, between the walk and target policies its run used, or --walk-checkpoint and
 --target-checkpoint), on the same starts from the paper's start distribution, one jitted batch each;
-each run records its start, whether and where it switched, whether the target handed back to walk,
-and where it ended (y, heading). The setup policy's switch is sampled there, its
+each run records its start, whether, where and how fast it switched, whether the target handed
+back to walk, and where it ended (y, heading). The setup policy's switch is sampled there, its
 torques the mean, unless --sampled-roles says otherwise. --heading-hold STANCE SWING steers the walk
 policy back toward the course heading once the target has handed back to it (not in the paper;
 README, "Heading hold"); --start-x-from feet measures the start distance from the feet instead of
@@ -223,14 +223,17 @@ def single(args):
     episodes[row], switches = system.rollout(env, setup, key, args.episodes, horizon, record)
     rows[row] = system.switch_summary(episodes[row], switches)
     # Per run: where it started (m before the artifact), success, distance, where it switched (x
-    # from the artifact's start, m; None: never), and where it ended (y, m; heading, rad).
+    # from the artifact's start, m; None: never) and how fast it walked there (m/s), and where it
+    # ended (y, m; heading, rad).
     e = episodes[row]
     runs[row] = [dict(start=round(float(a - x0), 3), success=bool(s), distance=round(float(d), 4),
-                      switch_x=None if np.isnan(x) else round(float(x), 3), returned=bool(r),
+                      switch_x=None if np.isnan(x) else round(float(x), 3),
+                      switch_speed=None if np.isnan(v) else round(float(v), 3), returned=bool(r),
                       end_y=round(float(y), 3), end_yaw=round(float(yaw), 3))
-                 for a, x0, s, d, x, r, y, yaw in zip(e.artifact_x, e.start_x, e.success, e.distance,
-                                                      switches["switch_x"], switches["returned"],
-                                                      e.end_y, e.end_yaw)]
+                 for a, x0, s, d, x, v, r, y, yaw in zip(e.artifact_x, e.start_x, e.success,
+                                                         e.distance, switches["switch_x"],
+                                                         switches["switch_speed"],
+                                                         switches["returned"], e.end_y, e.end_yaw)]
     print(f"{results.ROW_NAMES[row]}: Success {rows[row]['success']:.1f}%  Distance "
           f"{rows[row]['distance']:.1f}%  switched {rows[row]['switched']:.1f}%")
   settings = {"checkpoint": str(checkpoint), "walk_checkpoint": str(walk),

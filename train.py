@@ -50,7 +50,7 @@ def parse_args(argv=None):
                       "fades per env as episodes succeed (curriculum stage 2)")
   p.add_argument("--reset-action-std", type=float, default=None,
                  help="with --resume: set the policy's exploration std (pre-tanh, every state) to "
-                      "this value before continuing")
+                      "this value before continuing (setup: its torques; the switch is untouched)")
   p.add_argument("--walk-checkpoint", default=None,
                  help="setup: the frozen walk policy (default: the shipped one, see --print-config)")
   p.add_argument("--target-checkpoint", default=None,
@@ -95,7 +95,7 @@ def setup_config(args):
   """The setup run's config from its defaults, --config and the flags."""
   import math
   from mjx_setup import setup_ppo, training
-  for flag in ("no_depth", "assist", "reset_action_std"):
+  for flag in ("no_depth", "assist"):
     if getattr(args, flag) not in (None, False):
       raise ValueError(f"--{flag.replace('_', '-')} does not apply to setup (its env is the walk "
                        "policy's, with no curriculum)")
@@ -153,7 +153,8 @@ def main(argv=None):
       return 0
     out = args.out or pathlib.Path("runs") / f"setup_{args.terrain}"
     _, metrics = setup_ppo.train(cfg, out, resume=args.resume,
-                                 reset_switch_prob=args.reset_switch_prob)
+                                 reset_switch_prob=args.reset_switch_prob,
+                                 reset_action_std=args.reset_action_std)
     print(json.dumps({"out": str(out), **metrics}))
     return 0
   cfg = training.load_run_config(args.config, args.kind, args.terrain)

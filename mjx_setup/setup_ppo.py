@@ -96,7 +96,8 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
       # input); (0, 0): off, the walk policy as it is.
       heading_hold=(0.0, 0.0),
       # What the start distance measures, training and the evaluations in it (env
-      # `start_x_from`): "base" (the shipped run) or "feet" (no start with the toes over the block).
+      # `start_x_from`): "base" (the shipped run to 30.00M env steps) or "feet" (no start with the
+      # toes over the block; the shipped run's last stage, from 30.00M).
       start_x_from="base",
       reward=setup_rewards.default_params(),
       ppo=ml_collections.ConfigDict(dict(
@@ -503,16 +504,18 @@ def env_steps_per_iteration(cfg) -> int:
 
 
 def train(cfg: ml_collections.ConfigDict, out, resume: bool = False, progress: bool = True,
-          reset_switch_prob: Optional[float] = None):
+          reset_switch_prob: Optional[float] = None, reset_action_std: Optional[float] = None):
   """Trains (or resumes) the setup policy run in `out`: CSV/TensorBoard logs, a progress bar,
   checkpoints (latest/ every `checkpoint_minutes`, best/ at the best evaluation) with the same
   resume behaviour as training.train (params and step count kept; optimizer state, PRNG stream and
   the held-back switching transitions start afresh). `reset_switch_prob` (resume only) sets the
-  restored policy's switch output to that constant probability (with_switch_prob). Returns (setup
-  params, last eval summary)."""
+  restored policy's switch output to that constant probability (with_switch_prob), and
+  `reset_action_std` (resume only) its torques' exploration std (training.with_action_std; the
+  switch output is untouched). Returns (setup params, last eval summary)."""
   check_config(cfg)
-  if reset_switch_prob is not None and not resume:
-    raise ValueError("reset_switch_prob applies to a resumed run (--resume)")
+  for name, value in (("reset_switch_prob", reset_switch_prob), ("reset_action_std", reset_action_std)):
+    if value is not None and not resume:
+      raise ValueError(f"{name} applies to a resumed run (--resume)")
   out = pathlib.Path(out)
   latest, best = out / training.LATEST, out / training.BEST
   if latest.exists() and not resume:
@@ -530,6 +533,9 @@ def train(cfg: ml_collections.ConfigDict, out, resume: bool = False, progress: b
     params = checkpoints.load(latest, like=like)
     if reset_switch_prob is not None:
       params = (params[0], with_switch_prob(params[1], reset_switch_prob), params[2])
+    if reset_action_std is not None:
+      params = (params[0], training.with_action_std(params[1], reset_action_std, trailing_outputs=1),
+                params[2])
   if start_step >= int(cfg.ppo.num_timesteps):
     raise ValueError(f"{latest} already has {start_step} >= num_timesteps={cfg.ppo.num_timesteps} steps")
   out.mkdir(parents=True, exist_ok=True)

@@ -27,10 +27,12 @@ from mjx_setup import curriculum as curriculum_lib
 from mjx_setup import env as env_lib
 from mjx_setup import evaluate
 from mjx_setup import networks
+from mjx_setup import robot_state
 from mjx_setup import terrain as terrain_lib
 from mjx_setup import training
 
 ALWAYS_SWITCH_LOGIT = 20.0
+FORWARD_SPEED = robot_state.SLICES["lin_vel"].start   # the robot state's forward (heading-frame) vx
 
 
 def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.ConfigDict,
@@ -124,9 +126,12 @@ def load(walk_checkpoint, target_checkpoint, heading_hold=None, start_x_from: st
 
 
 def initial_info(episodes: int) -> dict:
-  """The per-env bookkeeping `act` keeps in state.info: role, first switch x, back to walk."""
+  """The per-env bookkeeping `act` keeps in state.info: role, first switch x and forward speed
+  there, back to walk."""
   return {"role": jnp.full((episodes,), controller.DEFAULT, jnp.int32),
-          "switch_x": jnp.full((episodes,), jnp.inf, jnp.float32), "returned": jnp.zeros((episodes,), bool)}
+          "switch_x": jnp.full((episodes,), jnp.inf, jnp.float32),
+          "switch_speed": jnp.full((episodes,), jnp.nan, jnp.float32),
+          "returned": jnp.zeros((episodes,), bool)}
 
 
 def switch_roles(env: env_lib.BipedEnv):
@@ -146,8 +151,10 @@ def switch_roles(env: env_lib.BipedEnv):
     motion_changed = (role == controller.TARGET) != (old == controller.TARGET)
     sim = sim.replace(phase=jnp.where(motion_changed, 0.0, sim.phase))
     first_target = (role == controller.TARGET) & (state.info["switch_x"] == jnp.inf)
+    speed = state.obs["state"][:, FORWARD_SPEED]     # what the switching policy saw
     info = {**state.info, "role": role,
             "switch_x": jnp.where(first_target, sim.data.qpos[:, 0], state.info["switch_x"]),
+            "switch_speed": jnp.where(first_target, speed, state.info["switch_speed"]),
             "returned": state.info["returned"] | ((old == controller.TARGET)
                                                   & (role == controller.DEFAULT))}
     return state.replace(pipeline_state=sim, info=info)
@@ -191,15 +198,16 @@ def make_rollout(env: env_lib.BipedEnv, apply_fn, distribution, episodes: int, h
                  sampled: tuple = (), record=None):
   """`rollout(policies, key) -> (Episodes, per-env dict)`, compiled once for any policies: episodes
   through the switching system; the dict says where each switched to the target (base x minus the
-  artifact's start; nan if never) and whether tau_theta handed back to the walk policy. `record`: see
-  evaluate.make_run."""
+  artifact's start; nan if never), its forward speed there (m/s, heading frame; nan if never) and
+  whether tau_theta handed back to the walk policy. `record`: see evaluate.make_run."""
   run = evaluate.make_run(env, policy_act(env, apply_fn, distribution, sampled), episodes, horizon,
                           initial_info(episodes), record)
 
   def rollout_with(policies, key):
     result, final = run(policies, key)
     switch = np.where(np.isfinite(final["switch_x"]), final["switch_x"] - result.artifact_x, np.nan)
-    return result, {"switch_x": switch, "returned": final["returned"]}
+    return result, {"switch_x": switch, "switch_speed": np.asarray(final["switch_speed"]),
+                    "returned": final["returned"]}
   return rollout_with
 
 

@@ -326,22 +326,24 @@ def initial_params(cfg: ml_collections.ConfigDict, env=None):
           nets.value_network.init(k_value))
 
 
-def with_action_std(policy_params, std: float):
+def with_action_std(policy_params, std: float, trailing_outputs: int = 0):
   """Policy params whose tanh-Gaussian scale is `std` in every state (pre-tanh).
 
   Brax's head outputs (loc, scale) with scale = softplus(out) + 0.001; zeroing the scale half of
   the output layer's kernel and setting its bias to softplus^-1(std - 0.001) fixes it, leaving the
-  mean untouched. Used to lower a resumed run's exploration noise.
+  mean untouched. Used to lower a resumed run's exploration noise. `trailing_outputs` outputs after
+  the (loc, scale) halves are left alone (the setup policy's switch logit: 1).
   """
   import jax.numpy as jnp
   if not 0.001 < std:
     raise ValueError(f"action std must be > 0.001, got {std}")
   layer = networks.output_layer(policy_params)
   kernel, bias = layer["kernel"], layer["bias"]
-  half = kernel.shape[1] // 2
+  end = kernel.shape[1] - trailing_outputs
+  scale = slice(end // 2, end)
   raw = float(jnp.log(jnp.expm1(std - 0.001)))
-  return networks.with_output_layer(policy_params, kernel.at[:, half:].set(0.0),
-                                    bias.at[half:].set(raw))
+  return networks.with_output_layer(policy_params, kernel.at[:, scale].set(0.0),
+                                    bias.at[scale].set(raw))
 
 
 def resume_curriculum(env_cfg: ml_collections.ConfigDict, training_metrics: dict) -> None:

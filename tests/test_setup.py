@@ -92,15 +92,20 @@ def test_gait_control_adds_an_action_that_starts_at_the_walk_gait(walk_params):
   np.testing.assert_array_equal(np.asarray(dist.mode(outputs[controller.DEFAULT, :, :-1])), np.asarray(mode))
 
 
-def test_reset_switch_prob_keeps_the_torques_and_sets_a_constant_switch_probability(walk_params):
-  _, walk = walk_params
+def initial_setup_policy(walk_params):
+  """Tiny setup networks, their initial (normalizer, policy params) from the walk policy, and a
+  batch of 32 observations."""
   nets = tiny_nets()
-  cfg = setup_ppo.run_config("jump")
-  normalizer, policy, _ = setup_ppo.initial_params(cfg, nets, walk, jax.random.PRNGKey(2))
+  normalizer, policy, _ = setup_ppo.initial_params(setup_ppo.run_config("jump"), nets,
+                                                   walk_params[1], jax.random.PRNGKey(2))
+  return nets, normalizer, policy, random_obs(jax.random.PRNGKey(3), (32,))
+
+
+def test_reset_switch_prob_keeps_the_torques_and_sets_a_constant_switch_probability(walk_params):
+  nets, normalizer, policy, obs = initial_setup_policy(walk_params)
   # A trained switch output depends on the state; the reset removes that.
   layer = networks.output_layer(policy)
   trained = networks.with_output_layer(policy, layer["kernel"].at[:, -1].set(1.0), layer["bias"])
-  obs = random_obs(jax.random.PRNGKey(3), (32,))
   apply = lambda params: nets.setup.policy_network.apply(normalizer, params, obs)
   assert np.ptp(np.asarray(apply(trained)[:, -1])) > 0.1
   reset = setup_ppo.with_switch_prob(trained, 0.03)
@@ -110,15 +115,31 @@ def test_reset_switch_prob_keeps_the_torques_and_sets_a_constant_switch_probabil
     setup_ppo.with_switch_prob(trained, 0.7)
 
 
+def test_reset_action_std_sets_the_torques_noise_and_keeps_their_mean_and_the_switch(walk_params):
+  nets, normalizer, policy, obs = initial_setup_policy(walk_params)
+  # Every output state-dependent, as after training; the reset fixes the torques' scale alone.
+  layer = networks.output_layer(policy)
+  trained = networks.with_output_layer(policy, layer["kernel"] + 0.5, layer["bias"])
+  apply = lambda params: np.asarray(nets.setup.policy_network.apply(normalizer, params, obs))
+  before, after = apply(trained), apply(training.with_action_std(trained, 0.1, trailing_outputs=1))
+  torques = (before.shape[-1] - 1) // 2
+  np.testing.assert_array_equal(after[:, :torques], before[:, :torques])   # the means
+  np.testing.assert_array_equal(after[:, -1], before[:, -1])               # the switch logit
+  assert np.ptp(before[:, torques:-1]) > 0.1
+  np.testing.assert_allclose(np.asarray(jax.nn.softplus(after[:, torques:-1])) + 0.001, 0.1, rtol=1e-5)
+
+
 def test_the_default_config_is_the_shipped_runs_setting():
   # `train.py setup --terrain jump` repeats the shipped run; its config continued at a lower
-  # learning rate and for more env steps, and differs in nothing else.
+  # learning rate, for more env steps and, in its last stage, with the start distance read from
+  # the feet (session 29), and differs in nothing else.
   import pathlib
   shipped = json.loads((pathlib.Path(__file__).parents[1] / "assets" / "setup_jump_in_progress"
                         / "config.json").read_text())
   default = json.loads(setup_ppo.run_config("jump").to_json())
   for key in ("learning_rate", "num_timesteps"):
     del shipped["ppo"][key], default["ppo"][key]
+  assert (shipped.pop("start_x_from"), default.pop("start_x_from")) == ("feet", "base")
   assert shipped == default
 
 
@@ -342,7 +363,9 @@ def setup_run(tmp_path_factory):
   cfg.ppo.num_timesteps = 96
   with pytest.raises(ValueError, match="--resume"):
     setup_ppo.train(cfg, tmp / "fresh", reset_switch_prob=0.05, progress=False)
-  setup_ppo.train(cfg, out, resume=True, progress=False, reset_switch_prob=0.05)
+  with pytest.raises(ValueError, match="reset_action_std applies to a resumed run"):
+    setup_ppo.train(cfg, tmp / "fresh", reset_action_std=0.1, progress=False)
+  setup_ppo.train(cfg, out, resume=True, progress=False, reset_switch_prob=0.05, reset_action_std=0.1)
   return cfg, out, first, tmp
 
 
@@ -403,6 +426,7 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
   # fall may twist it, so its heading is only checked to be an angle).
   for run in written["runs"]["setup"]:
     assert abs(run["end_y"]) < 0.9 and abs(run["end_yaw"]) <= np.pi
+    assert (run["switch_speed"] is None) == (run["switch_x"] is None)
   assert (tmp / "results" / "single_jump.png").exists()
   with pytest.raises(ValueError, match="not a setup policy"):
     eval_cli.main(["single", "--terrain", "jump", "--checkpoint", str(tmp / "walk")])

@@ -67,6 +67,11 @@ def test_no_setup_hands_to_the_target_exactly_at_detection(no_setup_system):
   # Otherwise only once within the detection distance (or never, if it fell before).
   far = info["switch_x"][~near]
   assert np.all(np.isnan(far) | (far >= -oracle.DETECTION_DISTANCE - 1e-5))
+  # The forward speed there is the one in the state the switch was decided on: the start's, for
+  # a switch on the first step.
+  np.testing.assert_array_equal(np.isnan(info["switch_speed"]), np.isnan(info["switch_x"]))
+  np.testing.assert_allclose(info["switch_speed"][near],
+                             np.asarray(starts.obs["state"][near, system.FORWARD_SPEED]), atol=1e-6)
   assert result.steps.max() <= 30
 
 
