@@ -72,7 +72,7 @@ def test_start_distance_from_the_feet_keeps_every_start_on_the_floor_before_the_
        (("base", base), ("feet", feet))}
   assert (z["base"][base_before < 0.15] > 0.4).all() and (base_before < 0.15).sum() >= 2
   np.testing.assert_allclose(z["feet"], 0.002, atol=1e-6)
-  yaw = np.asarray(jax.vmap(lambda q: RS.quat_to_euler(q)[2])(feet.data.qpos[:, 3:7]))
+  yaw = np.asarray(RS.yaw_of(feet.data.qpos[:, 3:7]))
   fx, fy = E.FOOTPRINT
   foremost = feet.data.qpos[:, :1] + (np.cos(yaw)[:, None, None] * fx
                                       - np.sin(yaw)[:, None, None] * fy).reshape(64, -1)
@@ -80,8 +80,7 @@ def test_start_distance_from_the_feet_keeps_every_start_on_the_floor_before_the_
                                                                                    keepdims=True))
   np.testing.assert_allclose(gap[:, 0], base_before, atol=1e-5)
   np.testing.assert_array_equal(np.asarray(feet.data.qpos[:, 1:2]), np.asarray(base.data.qpos[:, 1:2]))
-  np.testing.assert_allclose(yaw, np.asarray(jax.vmap(lambda q: RS.quat_to_euler(q)[2])(
-      base.data.qpos[:, 3:7])), atol=1e-6)
+  np.testing.assert_allclose(yaw, np.asarray(RS.yaw_of(base.data.qpos[:, 3:7])), atol=1e-6)
 
 
 def test_start_noise_perturbs_the_stance_and_not_the_start_position(fns):
