@@ -93,6 +93,9 @@ def parse_args(argv=None):
                       "(env config start_states, start_states_share)")
   p.add_argument("--save-states-every", type=int, default=10,
                  help="single, with --save-states: keep every Nth policy step of each run")
+  p.add_argument("--save-states-before-switch", type=int, default=None, metavar="K",
+                 help="single, with --save-states: keep only each run's switch state (the target's "
+                      "first) and the K steps before it, instead of every Nth setup-policy step")
   p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
   return p.parse_args(argv)
 
@@ -201,6 +204,9 @@ def single(args):
     raise ValueError("--stochastic, --value-check and --assist do not apply to single")
   if args.save_states_every < 1:
     raise ValueError(f"--save-states-every must be >= 1, got {args.save_states_every}")
+  if args.save_states_before_switch is not None and args.save_states_before_switch < 0:
+    raise ValueError("--save-states-before-switch must be >= 0, got "
+                     f"{args.save_states_before_switch}")
   checkpoint = args.checkpoint or pathlib.Path("runs") / f"setup_{args.terrain}" / "latest"
   manifest = checkpoints.read_manifest(checkpoint)
   cfg = manifest.get("config", {})
@@ -249,7 +255,8 @@ def single(args):
   pictures(args, env.grid, episodes["setup"])
   if args.save_states:
     snapshots = start_states.select(episodes["setup"].recorded, episodes["setup"].steps,
-                                    args.save_states_every)
+                                    args.save_states_every,
+                                    before_switch=args.save_states_before_switch)
     print(f"wrote {start_states.save(args.save_states, snapshots)} ({len(snapshots.qpos)} start "
           "states of the setup policy)")
   report = {**rows, **settings}

@@ -64,13 +64,25 @@ def recorder(grid: terrain_lib.GridSpec):
   return record
 
 
-def select(recorded: dict, steps: np.ndarray, every: int, role: int = controller.SETUP) -> Snapshots:
+def select(recorded: dict, steps: np.ndarray, every: int, role: int = controller.SETUP,
+           before_switch: int | None = None) -> Snapshots:
   """The recorded states (per step, (T, B, ...)) where `role` acted, every `every`th step of each
-  episode, before it ended (`steps`: (B,) policy steps each episode ran)."""
+  episode, before it ended (`steps`: (B,) policy steps each episode ran). With `before_switch` K,
+  only the states the target policy is handed: each episode's switch state (its first TARGET
+  step) and its K steps before, whatever `role` and `every` say (episodes that never switch give
+  none)."""
   if every < 1:
     raise ValueError(f"every must be >= 1, got {every}")
   t = np.arange(recorded["role"].shape[0])[:, None]
-  keep = (recorded["role"] == role) & (t % every == 0) & (t < np.asarray(steps)[None, :])
+  alive = t < np.asarray(steps)[None, :]
+  if before_switch is None:
+    keep = (recorded["role"] == role) & (t % every == 0) & alive
+  else:
+    if before_switch < 0:
+      raise ValueError(f"before_switch must be >= 0, got {before_switch}")
+    is_target = (recorded["role"] == controller.TARGET) & alive
+    first = np.argmax(is_target, axis=0)[None, :]
+    keep = is_target.any(axis=0)[None, :] & (t <= first) & (t >= first - before_switch)
   return Snapshots(qpos=np.asarray(recorded["qpos"])[keep], qvel=np.asarray(recorded["qvel"])[keep])
 
 

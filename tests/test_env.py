@@ -151,6 +151,23 @@ def test_select_keeps_the_roles_states_every_nth_step_while_running():
   assert picked.qvel.shape == (4, 2)
 
 
+def test_select_before_switch_keeps_each_switch_state_and_the_steps_before_it():
+  horizon, envs = 8, 3
+  role = np.zeros((horizon, envs), int)
+  role[2:, 0], role[5:, 0] = 1, 2          # env 0: setup from step 2, switches at step 5
+  role[1:, 1] = 1                          # env 1: never switches
+  role[0:, 2], role[1:, 2] = 1, 2          # env 2: switches at step 1 (one step before it)
+  qpos = np.arange(horizon * envs, dtype=float).reshape(horizon, envs, 1) * np.ones(3)
+  recorded = dict(role=role, qpos=qpos, qvel=qpos[..., :2])
+  picked = SS.select(recorded, steps=np.array([8, 8, 8]), every=3, before_switch=2)
+  # env 0: steps 3, 4, 5 (qpos 9, 12, 15); env 2: steps 0, 1 (qpos 2, 5); `every` does not apply
+  assert sorted(picked.qpos[:, 0].tolist()) == [2.0, 5.0, 9.0, 12.0, 15.0]
+  # An episode that ended before its switch gives nothing.
+  assert len(SS.select(recorded, steps=np.array([5, 8, 8]), every=1, before_switch=2).qpos) == 2
+  with pytest.raises(ValueError, match="before_switch must be >= 0, got -1"):
+    SS.select(recorded, steps=np.array([8, 8, 8]), every=1, before_switch=-1)
+
+
 def test_relocated_moves_and_turns_snapshots_keeping_pose_and_motion(tmp_path):
   """Distance and heading drawn in the asked ranges; in the robot's heading frame the base velocity,
   the tilt (the body's up axis) and everything else are as before."""
