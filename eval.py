@@ -1,9 +1,13 @@
 """Evaluate mjx_setup policies: N episodes in one jitted batch from the paper's start distribution.
 
-  python eval.py walk --checkpoint runs/walk/latest --episodes 100 --json
-  python eval.py target --terrain jump --checkpoint runs/target_jump/latest --json \
-      --walk-checkpoint assets/walk_in_progress/best --value-check
+  python eval.py                       # the shipped jump system: No Setup vs Setup, the paper beside
+  python eval.py walk --episodes 100 --json
+  python eval.py target --terrain jump --walk-checkpoint assets/policies/walk/best --value-check
   python eval.py single --terrain jump --checkpoint runs/setup_jump/latest --json
+
+Every checkpoint defaults to the shipped policy (assets/policies/<role>_<terrain>/: walk/best,
+target_<terrain>/latest, setup_<terrain>/best); single takes the walk and target its setup policy
+was trained with (for the jump: the target frozen at 95.27M env steps, the paper's protocol).
 
 walk: the walk policy alone on flat ground; Success % = walked to the goal (10 m) without falling.
 target: a target policy alone from its own start distribution in front of the full artifact;
@@ -35,13 +39,13 @@ import sys
 
 def parse_args(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("kind", choices=("walk", "target", "single"),
+  p.add_argument("kind", nargs="?", default="single", choices=("walk", "target", "single"),
                  help="walk: the default policy alone on flat ground; target: a target policy alone; "
-                      "single: the switching system with and without the setup policy")
-  p.add_argument("--terrain", default=None, help="target, single: the terrain (jump)")
+                      "single: the switching system with and without the setup policy (default)")
+  p.add_argument("--terrain", default=None, help="target, single: the terrain (default jump)")
   p.add_argument("--checkpoint", type=pathlib.Path, default=None,
-                 help="checkpoint directory (with manifest.json and params/); default "
-                      "runs/walk/latest, runs/target_<terrain>/latest or runs/setup_<terrain>/latest")
+                 help="checkpoint directory (with manifest.json and params/); default the shipped "
+                      "one: assets/policies/walk/best, target_<terrain>/latest or setup_<terrain>/best")
   p.add_argument("--episodes", type=int, default=100, help="episodes, all run in one batch")
   p.add_argument("--horizon", type=int, default=None,
                  help="policy steps per episode (default: the run's episode_length; 1200 for "
@@ -83,7 +87,7 @@ def parse_args(argv=None):
                       "the foot of the block's face (default: the setup run's config, else 'base'; "
                       "README \"Start distance\")")
   p.add_argument("--out", type=pathlib.Path, default=None,
-                 help="single: directory for the results table (default: the checkpoint's run directory)")
+                 help="single: directory for the results table (default runs/eval)")
   p.add_argument("--value-check", action="store_true",
                  help="target (with --walk-checkpoint): TD error of the target's value function on "
                       "its own states and on the walk policy's near the artifact")
@@ -108,10 +112,13 @@ def main(argv=None):
   import jax
   import numpy as np
   from mjx_setup import env as env_lib
-  from mjx_setup import cli, evaluate, reference, training
+  from mjx_setup import cli, evaluate, paths, reference, training
 
   if args.kind in ("target", "single") and args.terrain is None:
-    raise ValueError(f"{args.kind} needs --terrain (one of: jump)")
+    args.terrain = "jump"
+  if args.kind in ("target", "single") and args.terrain not in training.TARGET_TERRAINS:
+    raise ValueError(f"unknown terrain {args.terrain!r} for {args.kind} (one of: "
+                     f"{', '.join(training.TARGET_TERRAINS)})")
   if args.kind == "single":
     return single(args)
   if args.target_checkpoint is not None or args.out is not None or args.sampled_roles is not None \
@@ -129,8 +136,7 @@ def main(argv=None):
       raise ValueError(f"{flag} goes with single, not {args.kind}")
   if args.kind == "walk" and args.walk_checkpoint is not None:
     raise ValueError("--walk-checkpoint goes with target (the No Setup Policy row), not walk")
-  checkpoint = args.checkpoint or pathlib.Path("runs") / (
-      "walk" if args.kind == "walk" else f"target_{args.terrain}") / "latest"
+  checkpoint = args.checkpoint or paths.shipped(args.kind, args.terrain)
   policy, cfg, manifest = training.load_policy(checkpoint, deterministic=not args.stochastic)
   trained_as = cfg.get("kind", "walk")
   if trained_as != args.kind or (args.kind == "target" and cfg.env.terrain != args.terrain):
@@ -147,7 +153,7 @@ def main(argv=None):
     print(f"failed runs, by where the base ended: {where(result['failed_where'], args.terrain)}")
   pictures(args, env.grid, episodes)
   result.update(checkpoint=str(checkpoint), env_steps=manifest.get("env_steps"),
-                terrain=cfg.env.terrain, seed=args.seed, horizon=horizon)
+                terrain=cfg.env.terrain, seed=args.seed, horizon=horizon, engine=engine())
   if args.kind == "walk":
     result.update(reference_speed=round(reference.speed(cfg.env.reference), 3))
   if args.kind == "target" and args.walk_checkpoint is not None:
@@ -172,6 +178,12 @@ def main(argv=None):
     title += f" under assistance {args.assist:g}"
   cli.report(title, result, checkpoint, record_as, args.record, args.json)
   return 0
+
+
+def engine() -> str:
+  """The simulator versions a result was measured with (MJX results move with them)."""
+  from importlib import metadata
+  return f"mujoco {metadata.version('mujoco')}, mujoco-mjx {metadata.version('mujoco-mjx')}"
 
 
 def where(failed: dict, terrain: str) -> str:
@@ -199,7 +211,7 @@ def single(args):
   """eval.py single: No Setup Policy and Setup Policy on the same starts (see the docstring)."""
   import jax
   import numpy as np
-  from mjx_setup import actuation, checkpoints, results, setup_ppo, start_states, system
+  from mjx_setup import actuation, checkpoints, paths, results, setup_ppo, start_states, system
   if args.stochastic or args.value_check or args.assist:
     raise ValueError("--stochastic, --value-check and --assist do not apply to single")
   if args.save_states_every < 1:
@@ -207,7 +219,7 @@ def single(args):
   if args.save_states_before_switch is not None and args.save_states_before_switch < 0:
     raise ValueError("--save-states-before-switch must be >= 0, got "
                      f"{args.save_states_before_switch}")
-  checkpoint = args.checkpoint or pathlib.Path("runs") / f"setup_{args.terrain}" / "latest"
+  checkpoint = args.checkpoint or paths.shipped("setup", args.terrain)
   manifest = checkpoints.read_manifest(checkpoint)
   cfg = manifest.get("config", {})
   if cfg.get("kind") != "setup" or cfg.get("terrain") != args.terrain:
@@ -247,11 +259,11 @@ def single(args):
               "terrain": args.terrain, "seed": args.seed, "horizon": horizon,
               "sampled_roles": [system.SAMPLED_NAMES[r] for r in sampled],
               "heading_hold": actuation.heading_hold_of(env.config).to_dict(),
-              "start_x_from": env.config.start_x_from}
-  paths = results.write_single(args.out or checkpoint.resolve().parent, args.terrain, rows, runs,
-                               settings)
-  print(paths["md"].read_text(), end="")
-  print(f"wrote {', '.join(str(p) for p in paths.values())}")
+              "start_x_from": env.config.start_x_from, "engine": engine()}
+  written = results.write_single(args.out or pathlib.Path("runs") / "eval", args.terrain, rows,
+                                 runs, settings)
+  print(written["md"].read_text(), end="")
+  print(f"wrote {', '.join(str(p) for p in written.values())}")
   pictures(args, env.grid, episodes["setup"])
   if args.save_states:
     snapshots = start_states.select(episodes["setup"].recorded, episodes["setup"].steps,
@@ -260,10 +272,12 @@ def single(args):
     print(f"wrote {start_states.save(args.save_states, snapshots)} ({len(snapshots.qpos)} start "
           "states of the setup policy)")
   report = {**rows, **settings}
-  if args.record:   # (a heading hold's or feet-start result beside the paper's system, not over it)
+  if args.record:   # one key per protocol: start reading, heading hold, a target not the run's
     held = actuation.heading_hold_on(actuation.heading_hold_of(env.config))
-    checkpoints.record(checkpoint, "evaluation_single" + ("_heading_hold" if held else "")
-                       + ("_feet_start" if start_x_from == "feet" else ""), report)
+    other_target = paths.locate(target).resolve() != paths.locate(cfg["target_checkpoint"]).resolve()
+    checkpoints.record(checkpoint, f"evaluation_single_{start_x_from}_start"
+                       + ("_heading_hold" if held else "")
+                       + (f"_target_{pathlib.Path(target).name}" if other_target else ""), report)
   if args.json:
     import json
     print(json.dumps(report))

@@ -2,16 +2,16 @@
 
   python train.py walk                          # default walking policy, flat ground
   python train.py target --terrain jump         # jump target policy, guided curriculum
-  python train.py walk --out runs/walk --resume # continue a stopped run from its last checkpoint
+  python train.py walk --resume                 # continue runs/walk from its last checkpoint
   python train.py walk --num-timesteps 2000000 --num-envs 128 --config my.json
   python train.py setup --terrain jump          # setup policy (Algorithm 1), AWTV + extended reward
-  python train.py setup --terrain jump --reward target_value --no-extended-reward --out runs/ablation
+  python train.py setup --terrain jump --reward target_value --no-extended-reward --run-dir runs/ablation
 
 walk and target train on Brax's ppo.train; setup on Brax's PPO pieces (networks, GAE, loss terms,
 gradient update) in mjx_setup/setup_ppo.py, through the switching controller, with the walk and
 target policies frozen (--walk-checkpoint, --target-checkpoint).
 
-Writes to --out: config.json, metrics.csv (evaluations), training.csv, tb/ (TensorBoard),
+Writes to --run-dir: config.json, metrics.csv (evaluations), training.csv, tb/ (TensorBoard),
 learning_curve.png, latest/ (an orbax checkpoint of (normalizer, policy, value) with manifest.json:
 config, seed, env steps, wall-clock, metrics, git revision; refreshed every --checkpoint-minutes
 and at the end) and best/ (the params of the best evaluation).
@@ -31,10 +31,11 @@ def parse_args(argv=None):
                       "between the walk and target policies (target and setup need --terrain)")
   p.add_argument("--terrain", default=None,
                  help="target, setup: the terrain (jump)")
-  p.add_argument("--out", type=pathlib.Path, default=None,
-                 help="run directory (default runs/walk, runs/target_<terrain>, runs/setup_<terrain>)")
+  p.add_argument("--run-dir", "--out", dest="out", type=pathlib.Path, default=None,
+                 help="run directory (default runs/walk, runs/target_<terrain>, runs/setup_<terrain>); "
+                      "a directory that holds a run is never written over: --resume continues it")
   p.add_argument("--resume", action="store_true",
-                 help="continue the run in --out from its latest checkpoint (step count carried on)")
+                 help="continue the run in --run-dir from its latest checkpoint (step count carried on)")
   p.add_argument("--config", default=None,
                  help="JSON file of config overrides, nested like the printed config (--print-config)")
   p.add_argument("--num-timesteps", type=int, default=None, help="total env steps of the run")

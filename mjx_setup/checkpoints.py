@@ -22,6 +22,8 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
+from mjx_setup import paths
+
 MANIFEST = "manifest.json"
 PARAMS = "params"
 
@@ -64,7 +66,7 @@ def save(path, params, manifest: dict) -> pathlib.Path:
 
 
 def read_manifest(path) -> dict:
-  path = pathlib.Path(path)
+  path = paths.locate(path)
   file = path / MANIFEST
   if not file.is_file():
     raise CheckpointError(f"no checkpoint at {path}: {file} is missing")
@@ -76,7 +78,7 @@ def read_manifest(path) -> dict:
 
 def record(path, key: str, value) -> None:
   """Sets manifest[key] = value in a checkpoint (e.g. its evaluation results), atomically."""
-  path = pathlib.Path(path)
+  path = paths.locate(path)
   manifest = read_manifest(path)
   manifest[key] = value
   tmp = path / f".{MANIFEST}.tmp-{os.getpid()}"
@@ -87,7 +89,7 @@ def record(path, key: str, value) -> None:
 def load(path, like: Optional[Any] = None):
   """Loads (normalizer, policy, value). With `like` (params of the expected network), every leaf's
   shape must match: a mismatch raises CheckpointError naming the file and the leaf."""
-  path = pathlib.Path(path)
+  path = paths.locate(path)
   read_manifest(path)
   target = path / PARAMS
   if not target.is_dir():

@@ -8,7 +8,7 @@ Both compute the deterministic action of `networks.StateDepthMLP` + Brax's tanh-
   h = [s, f], then swish(h @ W_i + b_i) for every hidden layer, h @ W_out + b_out last
   action = tanh(h[:, :action_size])              the mode of the tanh-Gaussian
 
-    python -m mjx_setup.export --checkpoint assets/walk --out exported/walk
+    python -m mjx_setup.export --checkpoint assets/policies/walk/best --out exported/walk
 
 writes policy.npz (weights and metadata) and policy.onnx (inputs "state" (N, 51) and "depth"
 (N, 48, 48, 1), output "action" (N, action_size)). `NumpyPolicy` runs the .npz with NumPy alone.
@@ -23,6 +23,7 @@ import pathlib
 import numpy as np
 
 from mjx_setup import networks
+from mjx_setup import paths
 
 NPZ, ONNX = "policy.npz", "policy.onnx"
 
@@ -54,7 +55,7 @@ class NumpyPolicy:
   """The exported policy in NumPy: `policy(state (N, 51), depth (N, 48, 48, 1)) -> (N, action_size)`."""
 
   def __init__(self, path):
-    path = pathlib.Path(path)
+    path = paths.locate(path)
     if not path.is_file():
       raise FileNotFoundError(f"exported policy not found: {path}")
     with np.load(path) as f:
@@ -143,7 +144,7 @@ def export(checkpoint, out) -> dict:
 
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("--checkpoint", required=True, help="a checkpoint directory (e.g. assets/walk)")
+  p.add_argument("--checkpoint", required=True, help="a checkpoint directory (e.g. assets/policies/walk/best)")
   p.add_argument("--out", required=True, help="directory for policy.npz and policy.onnx")
   args = p.parse_args(argv)
   for kind, path in export(args.checkpoint, args.out).items():

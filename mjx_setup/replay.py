@@ -114,9 +114,11 @@ def _depth(model, data, env):
 
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("--policy", required=True, help="policy.npz written by mjx_setup.export")
-  p.add_argument("--checkpoint", default="assets/walk",
-                 help="the checkpoint it was exported from (for its env config: terrain, starts)")
+  p.add_argument("--policy", default="assets/policies/walk/export/policy.npz",
+                 help="policy.npz written by mjx_setup.export (default: the shipped walk's)")
+  p.add_argument("--checkpoint", default="assets/policies/walk/best",
+                 help="the checkpoint it was exported from (for its env config: terrain, starts; "
+                      "default: the shipped walk)")
   p.add_argument("--episodes", type=int, default=100, help="episodes, run one after another")
   p.add_argument("--horizon", type=int, default=None, help="policy steps (default: episode_length)")
   p.add_argument("--seed", type=int, default=123, help="PRNG seed of the starts (as eval.py)")

@@ -8,10 +8,10 @@ import pathlib
 import mujoco
 import numpy as np
 
+from mjx_setup import paths
 from mjx_setup import terrain as terrain_lib
 
-ASSETS = pathlib.Path(__file__).resolve().parent.parent / "assets"
-BIPED_XML = ASSETS / "biped.xml"
+BIPED_XML = paths.ASSETS / "biped.xml"
 
 LEG_JOINTS = ("hip_x", "hip_y", "hip_z", "knee", "ankle_x", "ankle_y")
 SIDES = ("right", "left")

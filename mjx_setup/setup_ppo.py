@@ -30,7 +30,6 @@ from __future__ import annotations
 import functools
 import math
 import pathlib
-import shutil
 import time
 from typing import Any, NamedTuple, Optional
 
@@ -43,6 +42,7 @@ from brax.training.acme import running_statistics
 from brax.training.agents.ppo import losses as brax_losses
 
 from mjx_setup import checkpoints
+from mjx_setup import paths
 from mjx_setup import controller
 from mjx_setup import env as env_lib
 from mjx_setup import networks
@@ -50,7 +50,6 @@ from mjx_setup import setup_rewards
 from mjx_setup import system
 from mjx_setup import training
 
-SHIPPED_WALK = "assets/walk_in_progress/best"   # the evaluated walker (latest/: resume)
 
 
 def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
@@ -60,10 +59,10 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
                      f"{training.TARGET_TERRAINS}")
   return ml_collections.ConfigDict(dict(
       kind="setup", terrain=terrain,
-      walk_checkpoint=SHIPPED_WALK,
-      # The target fine-tuned from perturbed stances and the setup policies' own states: the
-      # first target (target_{terrain}_in_progress) succeeds only from about its own start pose.
-      target_checkpoint=f"assets/target_{terrain}_robust_in_progress/latest",
+      walk_checkpoint="assets/policies/walk/" + paths.SHIPPED_CHECKPOINT["walk"],
+      # The shipped target (for the jump: fine-tuned from perturbed stances and the setup policy's
+      # own states; its first stage succeeded only from about its own start pose).
+      target_checkpoint=f"assets/policies/target_{terrain}/" + paths.SHIPPED_CHECKPOINT["target"],
       init="walk",                # "walk": the walk policy's params (paper); "random" (--no-init)
       # Switch probability per step at initialisation (the switch logit's bias). The walk policy
       # never switches (deterministic: logit < 0), but PPO must be able to try switching. At 2% a
@@ -517,9 +516,7 @@ def train(cfg: ml_collections.ConfigDict, out, resume: bool = False, progress: b
     if value is not None and not resume:
       raise ValueError(f"{name} applies to a resumed run (--resume)")
   out = pathlib.Path(out)
-  latest, best = out / training.LATEST, out / training.BEST
-  if latest.exists() and not resume:
-    raise FileExistsError(f"{out} already holds a run ({latest}); pass --resume or another --out")
+  latest, best = training.check_run_dir(out, resume), out / training.BEST
   frozen, walk_params, walk_cfg, target_cfg, sources = load_frozen(cfg)
   eval_env = env_lib.BipedEnv(system_env_config(cfg, walk_cfg, target_cfg))   # ends at the goal
   system_env = env_lib.BipedEnv(training_env_config(cfg, walk_cfg, target_cfg))
@@ -539,11 +536,7 @@ def train(cfg: ml_collections.ConfigDict, out, resume: bool = False, progress: b
   if start_step >= int(cfg.ppo.num_timesteps):
     raise ValueError(f"{latest} already has {start_step} >= num_timesteps={cfg.ppo.num_timesteps} steps")
   out.mkdir(parents=True, exist_ok=True)
-  if not resume:
-    for stale in (training.EVAL_CSV, training.TRAINING_CSV, "tb", training.BEST):
-      path = out / stale
-      shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
-  else:
+  if resume:
     for name in (training.EVAL_CSV, training.TRAINING_CSV):
       training.truncate_csv(out / name, start_step)
   (out / "config.json").write_text(cfg.to_json(indent=2))

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_setup import controller
+from mjx_setup import paths as paths_lib
 from mjx_setup import robot_state
 from mjx_setup import terrain as terrain_lib
 
@@ -115,7 +116,7 @@ def load(paths: str, nq: int, nv: int) -> Snapshots:
   """Snapshots from one .npz path or several, comma-separated (concatenated), checked against the
   model's nq and nv, as jax arrays."""
   qpos, qvel = [], []
-  for path in (pathlib.Path(p.strip()) for p in str(paths).split(",")):
+  for path in (paths_lib.locate(p.strip()) for p in str(paths).split(",")):
     q, v = read(path)
     if q.ndim != 2 or q.shape[1] != nq or v.shape != (q.shape[0], nv) or not len(q):
       raise ValueError(f"{path} holds qpos {q.shape} and qvel {v.shape}; this model needs "

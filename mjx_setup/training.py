@@ -12,7 +12,6 @@ import csv
 import json
 import math
 import pathlib
-import shutil
 import time
 from typing import Optional
 
@@ -148,6 +147,8 @@ def eval_env_config(env_cfg: ml_collections.ConfigDict) -> ml_collections.Config
   cfg = env_cfg.copy_and_resolve_references()
   cfg.assist.level = 0.0
   cfg.end_on_success = True
+  if "start_states_share" in cfg:   # judged from its own starts, not other policies' snapshots
+    cfg.start_states_share = 0.0
   if "curriculum" in cfg:
     cfg.curriculum = curriculum_lib.default_params()
   return cfg
@@ -364,6 +365,22 @@ def resume_curriculum(env_cfg: ml_collections.ConfigDict, training_metrics: dict
       c.push = max(c.push, training_metrics.get("episode/push_per_step", c.push))
 
 
+# What a run directory holds once a run has started in it (train.py never writes over these).
+RUN_FILES = (LATEST, BEST, EVAL_CSV, TRAINING_CSV, "tb", "config.json")
+
+
+def check_run_dir(out: pathlib.Path, resume: bool) -> pathlib.Path:
+  """The run's latest/ checkpoint path; refuses to start over a run, or to resume none."""
+  latest = out / LATEST
+  if resume and not latest.exists():
+    raise FileNotFoundError(f"nothing to resume in {out}: {latest} is missing")
+  found = [name for name in RUN_FILES if (out / name).exists()]
+  if found and not resume:
+    raise FileExistsError(f"{out} already holds a run ({', '.join(found)}); pass --resume to "
+                          "continue it, or --run-dir DIR to start a new one")
+  return latest
+
+
 def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = False,
           progress: bool = True, reset_action_std: Optional[float] = None):
   """Trains (or resumes) the run in `out`; returns the final params and the last eval metrics.
@@ -374,9 +391,7 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
   if reset_action_std is not None and not resume:
     raise ValueError("reset_action_std applies to a resumed run (--resume)")
   out = pathlib.Path(out)
-  latest = out / LATEST
-  if latest.exists() and not resume:
-    raise FileExistsError(f"{out} already holds a run ({latest}); pass --resume or another --out")
+  latest = check_run_dir(out, resume)
   start_step, start_wall, restore = 0, 0.0, None
   if resume:
     manifest = checkpoints.read_manifest(latest)
@@ -391,14 +406,7 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
   if remaining <= 0:
     raise ValueError(f"{latest} already has {start_step} >= num_timesteps={cfg.ppo.num_timesteps} steps")
   out.mkdir(parents=True, exist_ok=True)
-  if not resume:   # logs of a run stopped before its first checkpoint
-    for stale in (EVAL_CSV, TRAINING_CSV, "tb", BEST):
-      path = out / stale
-      if path.is_dir():
-        shutil.rmtree(path)
-      elif path.exists():
-        path.unlink()
-  else:   # rows a stopped run logged after its last checkpoint are redone from it
+  if resume:   # rows a stopped run logged after its last checkpoint are redone from it
     truncate_csv(out / TRAINING_CSV, start_step)
     truncate_csv(out / EVAL_CSV, start_step - 1)   # Brax evaluates the restored params again
   (out / "config.json").write_text(cfg.to_json(indent=2))

@@ -4,6 +4,11 @@ import pathlib
 
 # Before anything imports mujoco: its offscreen renderer picks the GL backend at import.
 os.environ.setdefault("MUJOCO_GL", "osmesa")
+# Before jax starts its CPU backend: most of the suite's time is XLA compiling functions that then
+# run on small batches, and LLVM's optimisation passes are most of a compile. Without them two
+# env tests took 41 s instead of 74 s; the programs run slower, the results are the same programs'.
+os.environ.setdefault("XLA_FLAGS",
+                      "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true")
 
 import jax  # noqa: E402
 

@@ -132,15 +132,20 @@ def test_reset_action_std_sets_the_torques_noise_and_keeps_their_mean_and_the_sw
 def test_the_default_config_is_the_shipped_runs_setting():
   # `train.py setup --terrain jump` repeats the shipped run; its config continued at a lower
   # learning rate, for more env steps and, in its last stage, with the start distance read from
-  # the feet (session 29), and differs in nothing else.
+  # the feet. It trained against the target as it was then (frozen/), a new run against the
+  # shipped target (latest/); it differs in nothing else.
   import pathlib
-  shipped = json.loads((pathlib.Path(__file__).parents[1] / "assets" / "setup_jump_in_progress"
+  shipped = json.loads((pathlib.Path(__file__).parents[1] / "assets" / "policies" / "setup_jump"
                         / "config.json").read_text())
   default = json.loads(setup_ppo.run_config("jump").to_json())
   for key in ("learning_rate", "num_timesteps"):
     del shipped["ppo"][key], default["ppo"][key]
   assert (shipped.pop("start_x_from"), default.pop("start_x_from")) == ("feet", "base")
+  assert (shipped.pop("target_checkpoint"), default.pop("target_checkpoint")) == (
+      "assets/policies/target_jump/frozen", "assets/policies/target_jump/latest")
   assert shipped == default
+  for path in (shipped["walk_checkpoint"], "assets/policies/target_jump/frozen"):
+    assert (pathlib.Path(__file__).parents[1] / path / "manifest.json").is_file(), path
 
 
 def test_each_reward_variant_is_the_papers_formula():

@@ -220,6 +220,10 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
     (["-m", "mjx_setup.export", "--checkpoint", "no/such/dir", "--out", "/tmp/x"],
      "no checkpoint at no/such/dir"),
     (["-m", "mjx_setup.replay", "--policy", "no/such.npz"], "exported policy not found: no/such.npz"),
+    (["eval.py", "single", "--terrain", "gaps"], "unknown terrain 'gaps' for single"),
+    (["train.py", "walk", "--run-dir", "assets/policies/walk"],
+     "assets/policies/walk already holds a run (latest, best, config.json); pass --resume"),
+    (["train.py", "walk", "--resume", "--run-dir", "no/such/run"], "nothing to resume in no/such/run"),
 ])
 def test_cli_bad_input_is_one_line_not_a_traceback(args, message):
   root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
