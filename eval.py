@@ -39,9 +39,12 @@ import sys
 
 def parse_args(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("kind", nargs="?", default="single", choices=("walk", "target", "single"),
+  p.add_argument("kind", nargs="?", default="single", choices=("walk", "target", "single", "export"),
                  help="walk: the default policy alone on flat ground; target: a target policy alone; "
-                      "single: the switching system with and without the setup policy (default)")
+                      "single: the switching system with and without the setup policy (default); "
+                      "export: every role of the switching system to NumPy and ONNX, checked "
+                      "against JAX, with system.json (roles, rules, action law; --out, default "
+                      "exported/)")
   p.add_argument("--terrain", default=None, help="target, single: the terrain (default jump)")
   p.add_argument("--checkpoint", type=pathlib.Path, default=None,
                  help="checkpoint directory (with manifest.json and params/); default the shipped "
@@ -87,7 +90,8 @@ def parse_args(argv=None):
                       "the foot of the block's face (default: the setup run's config, else 'base'; "
                       "README \"Start distance\")")
   p.add_argument("--out", type=pathlib.Path, default=None,
-                 help="single: directory for the results table (default runs/eval)")
+                 help="single: directory for the results table (default runs/eval); export: for the "
+                      "exported roles (default exported)")
   p.add_argument("--value-check", action="store_true",
                  help="target (with --walk-checkpoint): TD error of the target's value function on "
                       "its own states and on the walk policy's near the artifact")
@@ -100,6 +104,10 @@ def parse_args(argv=None):
   p.add_argument("--save-states-before-switch", type=int, default=None, metavar="K",
                  help="single, with --save-states: keep only each run's switch state (the target's "
                       "first) and the K steps before it, instead of every Nth setup-policy step")
+  p.add_argument("--backend", choices=("mjx", "c"), default="mjx",
+                 help="walk: mjx (one jitted batch, default) or c: the same starts one after another "
+                      "in native MuJoCo C (mj_step, mj_multiRay depth) with the policy exported to "
+                      "NumPy; the same JSON keys")
   p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
   return p.parse_args(argv)
 
@@ -114,13 +122,17 @@ def main(argv=None):
   from mjx_setup import env as env_lib
   from mjx_setup import cli, evaluate, paths, reference, training
 
-  if args.kind in ("target", "single") and args.terrain is None:
+  if args.kind in ("target", "single", "export") and args.terrain is None:
     args.terrain = "jump"
-  if args.kind in ("target", "single") and args.terrain not in training.TARGET_TERRAINS:
+  if args.kind in ("target", "single", "export") and args.terrain not in training.TARGET_TERRAINS:
     raise ValueError(f"unknown terrain {args.terrain!r} for {args.kind} (one of: "
                      f"{', '.join(training.TARGET_TERRAINS)})")
+  if args.backend == "c" and args.kind != "walk":
+    raise ValueError(f"--backend c is built for walk, not yet for {args.kind}")
   if args.kind == "single":
     return single(args)
+  if args.kind == "export":
+    return export_system(args)
   if args.target_checkpoint is not None or args.out is not None or args.sampled_roles is not None \
       or args.save_states:
     raise ValueError("--target-checkpoint, --sampled-roles, --out and --save-states go with single")
@@ -145,8 +157,15 @@ def main(argv=None):
   env = env_lib.BipedEnv(training.eval_env_config(cfg.env))   # full terrain, no curriculum
   horizon = args.horizon or int(cfg.ppo.episode_length)
   assist = {"assist": jax.numpy.full((args.episodes,), args.assist)} if args.assist else None
-  episodes = evaluate.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon,
-                              assist)
+  if args.backend == "c":
+    if args.stochastic or args.assist or args.walk_checkpoint or args.gif or args.strip:
+      raise ValueError("--backend c runs the mean actions, unassisted, with no pictures")
+    from mjx_setup import export, replay
+    episodes = replay.replay(env, export.NumpyPolicy.from_checkpoint(checkpoint),
+                             jax.random.PRNGKey(args.seed), args.episodes, horizon)
+  else:
+    episodes = evaluate.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon,
+                                assist)
   result = episodes.summary()
   if args.kind == "target":
     result["failed_where"] = episodes.failed_where()
@@ -169,9 +188,11 @@ def main(argv=None):
       result["value_check"] = value_check.check(args.walk_checkpoint, checkpoint,
                                                 jax.random.PRNGKey(args.seed + 1), args.episodes)
       print(f"value check: {result['value_check']}")
-  result.update(actions="sampled" if args.stochastic else "mean")
-  record_as = "evaluation_stochastic" if args.stochastic else "evaluation"
-  title = f"{args.kind} on {cfg.env.terrain} ({result['actions']} actions)"
+  result.update(actions="sampled" if args.stochastic else "mean", backend=args.backend)
+  record_as = ("native_c_replay" if args.backend == "c" else
+               "evaluation_stochastic" if args.stochastic else "evaluation")
+  title = (f"{args.kind} on {cfg.env.terrain} ({result['actions']} actions"
+           + (", native MuJoCo C)" if args.backend == "c" else ")"))
   if args.assist:
     result.update(assist=args.assist)
     record_as += f"_assist{args.assist:g}"
@@ -205,6 +226,23 @@ def pictures(args, grid, episodes):
   if args.strip:
     times = render.episode_strip(grid, episodes.heights, episodes.trajectory, args.strip)
     print(f"wrote {args.strip} ({which} at t = {', '.join(f'{t:.2f}' for t in times)} s)")
+
+
+def export_system(args):
+  """eval.py export: the switching system's roles, each checked against JAX (see the docstring)."""
+  import json
+  from mjx_setup import export, paths
+  checkpoint = args.checkpoint or paths.shipped("setup", args.terrain)
+  out = args.out or pathlib.Path("exported")
+  summary = export.export_system(checkpoint, out, args.walk_checkpoint, args.target_checkpoint)
+  for name, role in summary["roles"].items():
+    worst = max(summary["check"][name].values())
+    print(f"{name} ({role['role']}, {role['checkpoint']}): {out / role['files']['npz']}, "
+          f"{out / role['files']['onnx']}; max |NumPy or ONNX - JAX| {worst:.1e}")
+  print(f"wrote {out / export.SYSTEM}")
+  if args.json:
+    print(json.dumps({"out": str(out), "roles": list(summary["roles"]), "check": summary["check"]}))
+  return 0
 
 
 def single(args):

@@ -80,9 +80,11 @@ def role_outputs(apply_fn, policies: Policies, obs):
 
 
 def select(per_role, role):
-  """Per env, the entry of `per_role` (3, batch, ...) of its role (batch,): the masked selection."""
-  mask = jax.nn.one_hot(role, len(ROLES), dtype=per_role.dtype).T   # (3, batch)
-  return jnp.sum(per_role * mask.reshape(mask.shape + (1,) * (per_role.ndim - 2)), axis=0)
+  """Per env, the entry of `per_role` (3, batch, ...) of its role (batch,): the masked selection.
+  An index, not a weighted sum: a NaN or inf in a role that does not act cannot reach the action
+  (0 * NaN is NaN)."""
+  index = role.reshape((1, -1) + (1,) * (per_role.ndim - 2))
+  return jnp.take_along_axis(per_role, index, axis=0)[0]
 
 
 def step_roles(role, detected, terminated, switch_logit):

@@ -37,8 +37,10 @@ def policy_arrays(normalizer, policy_params, depth_pool: int) -> dict:
                 state_std=np.asarray(normalizer.std["state"], np.float32),
                 depth_kernel=np.asarray(p["depth_encoder"]["kernel"], np.float32),
                 depth_bias=np.asarray(p["depth_encoder"]["bias"], np.float32),
-                # tanh-Gaussian head: the last layer gives (loc, scale) per action
+                # tanh-Gaussian head: the last layer gives (loc, scale) per action, and a setup
+                # policy one more output after them, its switch logit tau_phi
                 action_size=np.int64(layers[names[-1]]["kernel"].shape[1] // 2),
+                switch_logit=np.int64(layers[names[-1]]["kernel"].shape[1] % 2),
                 depth_pool=np.int64(depth_pool),
                 num_layers=np.int64(len(names)))
   for i, name in enumerate(names):
@@ -61,7 +63,26 @@ class NumpyPolicy:
     with np.load(path) as f:
       self.a = {k: f[k] for k in f.files}
 
+  @classmethod
+  def from_checkpoint(cls, checkpoint) -> "NumpyPolicy":
+    """The policy of a training checkpoint, exported in memory (the arrays policy.npz would hold)."""
+    from mjx_setup import training
+    params, cfg, _ = training.load_params(checkpoint)
+    policy = cls.__new__(cls)
+    policy.a = policy_arrays(params[0], params[1], int(cfg.ppo.depth_pool))
+    return policy
+
   def __call__(self, state, depth):
+    """The deterministic action (the mode of the tanh-Gaussian)."""
+    return np.tanh(self._outputs(state, depth)[:, :int(self.a["action_size"])])
+
+  def switch_logit(self, state, depth):
+    """A setup policy's switch logit tau_phi (it switches where it is > 0, or sampled)."""
+    if not int(self.a.get("switch_logit", 0)):
+      raise ValueError("this policy has no switch output (only a setup policy does)")
+    return self._outputs(state, depth)[:, -1]
+
+  def _outputs(self, state, depth):
     a = self.a
     state = np.asarray(state, np.float32)
     depth = np.asarray(depth, np.float32)
@@ -75,7 +96,7 @@ class NumpyPolicy:
       x = x @ a[f"kernel_{i}"] + a[f"bias_{i}"]
       if i < layers - 1:
         x = _swish(x)
-    return np.tanh(x[:, :int(a["action_size"])])
+    return x
 
 
 def to_onnx(arrays: dict, depth_shape=(48, 48, 1)):
@@ -117,11 +138,19 @@ def to_onnx(arrays: dict, depth_shape=(48, 48, 1)):
   loc = node("Slice", [x, const("starts", np.array([0], np.int64)), const("ends", np.array([n], np.int64)),
                        const("axes", np.array([1], np.int64))], "loc")
   node("Tanh", [loc], "action")
+  outputs = [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["N", n])]
+  if int(arrays.get("switch_logit", 0)):
+    width = arrays[f"kernel_{layers - 1}"].shape[1]
+    node("Squeeze", [node("Slice", [x, const("switch_start", np.array([width - 1], np.int64)),
+                                    const("switch_end", np.array([width], np.int64)),
+                                    const("switch_axis", np.array([1], np.int64))], "switch_column"),
+                     const("squeeze_axis", np.array([1], np.int64))], "switch_logit")
+    outputs.append(helper.make_tensor_value_info("switch_logit", TensorProto.FLOAT, ["N"]))
   graph = helper.make_graph(
       nodes, "mjx_setup_policy",
       [helper.make_tensor_value_info("state", TensorProto.FLOAT, ["N", arrays["state_mean"].shape[0]]),
        helper.make_tensor_value_info("depth", TensorProto.FLOAT, ["N", *depth_shape])],
-      [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["N", n])], initializer=inits)
+      outputs, initializer=inits)
   model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)],
                             producer_name="mjx_setup")
   onnx.checker.check_model(model)
@@ -131,10 +160,8 @@ def to_onnx(arrays: dict, depth_shape=(48, 48, 1)):
 def export(checkpoint, out) -> dict:
   """Writes policy.npz and policy.onnx for a training checkpoint; returns their paths."""
   import onnx
-  from mjx_setup import training
 
-  params, cfg, _ = training.load_params(checkpoint)
-  arrays = policy_arrays(params[0], params[1], int(cfg.ppo.depth_pool))
+  arrays = NumpyPolicy.from_checkpoint(checkpoint).a
   out = pathlib.Path(out)
   out.mkdir(parents=True, exist_ok=True)
   np.savez(out / NPZ, **arrays)
@@ -156,3 +183,89 @@ if __name__ == "__main__":
   import sys
   from mjx_setup import cli
   sys.exit(cli.run(main))
+
+
+SYSTEM = "system.json"
+
+
+def export_system(setup_checkpoint, out, walk_checkpoint=None, target_checkpoint=None,
+                  check_batch: int = 32, seed: int = 0) -> dict:
+  """Every role of a switching system, as the controller stacks them: one policy.npz and
+  policy.onnx per role (actions and switch logit; walk's and target's is the constant "never
+  switch" the controller pads them with), each checked against the JAX network on `check_batch`
+  random observations with NumPy and onnxruntime, and system.json: the role table, the switch and
+  hand-back rules, the action law and the env the system runs in. Returns the summary written
+  there ("check": max |difference| per role and output)."""
+  import json
+
+  import jax
+  import onnx
+  import onnxruntime as ort
+  from mjx_setup import checkpoints, controller, setup_ppo, training
+  from mjx_setup import env as env_lib
+
+  manifest = checkpoints.read_manifest(setup_checkpoint)
+  cfg = manifest.get("config", {})
+  if cfg.get("kind") != "setup":
+    raise ValueError(f"{setup_checkpoint} holds a {cfg.get('kind', 'walk')} policy, not a setup policy")
+  walk = str(walk_checkpoint or cfg["walk_checkpoint"])
+  target = str(target_checkpoint or cfg["target_checkpoint"])
+  setup, env = setup_ppo.load(walk, target, setup_checkpoint)
+  depth_pool = int(training.checkpoint_config(walk).ppo.depth_pool)   # the roles share the networks
+  k_state, k_depth = jax.random.split(jax.random.PRNGKey(seed))
+  obs = {networks.STATE_KEY: 2.0 * jax.random.normal(k_state, (check_batch,) + env.observation_size[networks.STATE_KEY]),
+         networks.DEPTH_KEY: jax.random.uniform(k_depth, (check_batch,) + env.observation_size[networks.DEPTH_KEY])}
+  outputs = np.asarray(controller.role_outputs(setup.apply_fn, setup.policies, obs))
+  state, depth = np.asarray(obs[networks.STATE_KEY]), np.asarray(obs[networks.DEPTH_KEY])
+  out = pathlib.Path(out)
+  names = {controller.DEFAULT: "walk", controller.SETUP: f"setup_{cfg['terrain']}",
+           controller.TARGET: f"target_{cfg['terrain']}"}
+  sources = {controller.DEFAULT: walk, controller.SETUP: str(setup_checkpoint),
+             controller.TARGET: target}
+  roles, check = {}, {}
+  for role, name in names.items():
+    normalizer, params = jax.tree.map(lambda x: x[role], tuple(setup.policies))
+    arrays = policy_arrays(normalizer, params, depth_pool)
+    (out / name).mkdir(parents=True, exist_ok=True)
+    np.savez(out / name / NPZ, **arrays)
+    onnx.save(to_onnx(arrays), str(out / name / ONNX))
+    policy = NumpyPolicy.__new__(NumpyPolicy)
+    policy.a = arrays
+    want_action = np.tanh(outputs[role][:, :int(arrays["action_size"])])
+    want_logit = outputs[role][:, -1]
+    session = ort.InferenceSession(str(out / name / ONNX), providers=["CPUExecutionProvider"])
+    onnx_action, onnx_logit = session.run(["action", "switch_logit"], {"state": state, "depth": depth})
+    check[name] = {
+        "numpy_action": float(np.abs(policy(state, depth) - want_action).max()),
+        "numpy_switch_logit": float(np.abs(policy.switch_logit(state, depth) - want_logit).max()),
+        "onnx_action": float(np.abs(onnx_action - want_action).max()),
+        "onnx_switch_logit": float(np.abs(onnx_logit - want_logit).max())}
+    roles[name] = {"role": controller.ROLES[role], "index": role, "checkpoint": sources[role],
+                   "files": {"npz": f"{name}/{NPZ}", "onnx": f"{name}/{ONNX}"},
+                   "action_size": int(arrays["action_size"])}
+  summary = {
+      "roles": roles,
+      "artifact": cfg["terrain"],
+      "rules": {
+          "walk -> setup": f"the oracle detects the artifact within {env.config.detection_distance} m",
+          "setup -> target": "the setup policy's switch fires: sigmoid(switch_logit) sampled per "
+                             "step (the shipped evaluation), or switch_logit > 0 (its mean)",
+          "target -> walk": "tau_theta (every sole sphere past the artifact, both feet in contact) "
+                            f"once the target's motion phase has reached {env.config.handback_phase}",
+          "selection": "one role acts per step; the others' outputs are discarded"},
+      "action_law": {
+          "actuation": env.config.actuation.to_dict(),
+          "walk_and_setup_motion": env.config.reference.to_dict(),
+          "target_motion": env.config.target_reference.to_dict(),
+          "target_motion_restarts_at_the_switch": True,
+          "heading_hold": env.config.heading_hold.to_dict()},
+      "observation": {"state": list(env.observation_size[networks.STATE_KEY]),
+                      "depth": list(env.observation_size[networks.DEPTH_KEY]),
+                      "camera": env.config.camera.to_dict(),
+                      "depth_every_physics_steps": env_lib.DEPTH_EVERY},
+      "physics": {"substeps": int(env.config.substeps), "timestep_s": env_lib.PHYSICS_DT},
+      "env": env.config.to_dict(),
+      "check": check,
+  }
+  (out / SYSTEM).write_text(json.dumps(summary, indent=2, default=str))
+  return summary

@@ -12,7 +12,9 @@ os.environ.setdefault("XLA_FLAGS",
 
 import jax  # noqa: E402
 
-_CACHE = os.environ.get("MJX_SETUP_JAX_CACHE",
-                        str(pathlib.Path(__file__).resolve().parent.parent / ".jax_cache"))
+# One cache per user, not per clone: a fresh clone, a worktree or CI on the same machine reuses the
+# programs an earlier run compiled (the key is the program and the jax/XLA versions and flags).
+_CACHE = os.environ.get("MJX_SETUP_JAX_CACHE", str(
+    pathlib.Path(os.environ.get("XDG_CACHE_HOME", pathlib.Path.home() / ".cache")) / "mjx_setup" / "jax"))
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)

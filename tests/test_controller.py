@@ -33,6 +33,11 @@ def test_select_takes_each_envs_role():
   role = jnp.array([0, 2, 1, 2])
   got = np.asarray(C.select(per_role, role))
   np.testing.assert_array_equal(got, np.asarray(per_role)[np.asarray(role), np.arange(4)])
+  # A role that does not act may hold anything: its NaN or inf stays out of the other envs.
+  broken = per_role.at[0, 1].set(jnp.nan).at[1, 3].set(jnp.inf)
+  got = np.asarray(jax.jit(C.select)(broken, role))
+  np.testing.assert_array_equal(got, np.asarray(per_role)[np.asarray(role), np.arange(4)])
+  assert np.isnan(np.asarray(C.select(broken, jnp.array([0, 0, 1, 2])))[1]).all()   # unless it acts
 
 
 @pytest.fixture(scope="module")

@@ -437,6 +437,27 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
     eval_cli.main(["single", "--terrain", "jump", "--checkpoint", str(tmp / "walk")])
 
 
+def test_eval_export_writes_every_role_and_each_matches_jax(setup_run, capsys):
+  import eval as eval_cli
+  from mjx_setup import export
+  _, out, _, tmp = setup_run
+  assert eval_cli.main(["export", "--checkpoint", str(out / "latest"), "--out", str(tmp / "exported"),
+                        "--json"]) == 0
+  report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+  assert report["roles"] == ["walk", "setup_jump", "target_jump"]
+  system = json.loads((tmp / "exported" / export.SYSTEM).read_text())
+  for name, role in system["roles"].items():
+    assert max(report["check"][name].values()) < 1e-4, (name, report["check"][name])
+    policy = export.NumpyPolicy(tmp / "exported" / role["files"]["npz"])
+    assert (tmp / "exported" / role["files"]["onnx"]).stat().st_size > 1000
+    logits = policy.switch_logit(np.zeros((2, 51)), np.ones((2, 48, 48, 1)))
+    if role["role"] != "setup":   # the controller's constant "never switch"
+      np.testing.assert_allclose(logits, controller.NEVER_SWITCH_LOGIT, atol=1e-4)
+  assert system["roles"]["walk"]["checkpoint"] == str(tmp / "walk")
+  assert system["action_law"]["actuation"]["mode"] == "pd_residual"
+  assert "tau_theta" in system["rules"]["target -> walk"]
+
+
 def test_successes_are_binned_by_start_distance():
   runs = {"setup": [dict(start=s, success=w) for s, w in
                     [(0.0, False), (0.34, True), (0.35, True), (1.49, False), (1.5, True), (2.2, True)]]}

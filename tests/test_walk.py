@@ -139,6 +139,38 @@ def test_export_numpy_and_onnx_match_jax(policy_and_inputs, tmp_path):
   np.testing.assert_allclose(onnx_actions, expected, atol=1e-5)
   with pytest.raises(FileNotFoundError, match="nope.npz"):
     export.NumpyPolicy(tmp_path / "nope.npz")
+  with pytest.raises(ValueError, match="no switch output"):
+    export.NumpyPolicy(tmp_path / export.NPZ).switch_logit(obs["state"], obs["pixels/depth"])
+
+
+def test_a_setup_policys_switch_logit_exports_beside_its_actions(policy_and_inputs, tmp_path):
+  ort = pytest.importorskip("onnxruntime")
+  import onnx
+  from mjx_setup import controller
+  _, normalizer, params, obs = policy_and_inputs
+  # A switch column that reads the features (not the constant one a fresh setup policy has).
+  with_switch = controller.with_switch_output(params, logit=0.3)
+  last = networks.output_layer(with_switch)
+  kernel = last["kernel"].at[:, -1].set(jax.random.normal(jax.random.PRNGKey(7), last["kernel"][:, -1].shape))
+  setup = networks.with_output_layer(with_switch, kernel, last["bias"])
+  from brax.training.acme import running_statistics
+  setup_nets = networks.make_ppo_networks(OBS_SIZE, 12, running_statistics.normalize,
+                                          policy_hidden_layer_sizes=(32, 32),
+                                          value_hidden_layer_sizes=(16,), switch_output=True)
+  outputs = np.asarray(setup_nets.policy_network.apply(normalizer, setup, obs))
+  assert outputs.shape == (16, 25)
+  arrays = export.policy_arrays(normalizer, setup, depth_pool=4)
+  policy = export.NumpyPolicy.__new__(export.NumpyPolicy)
+  policy.a = arrays
+  np.testing.assert_allclose(policy(obs["state"], obs["pixels/depth"]), np.tanh(outputs[:, :12]), atol=1e-5)
+  np.testing.assert_allclose(policy.switch_logit(obs["state"], obs["pixels/depth"]), outputs[:, -1], atol=1e-4)
+  assert np.ptp(outputs[:, -1]) > 0.1   # it depends on the observation
+  onnx.save(export.to_onnx(arrays), str(tmp_path / export.ONNX))
+  session = ort.InferenceSession(str(tmp_path / export.ONNX), providers=["CPUExecutionProvider"])
+  actions, logits = session.run(["action", "switch_logit"], {"state": np.asarray(obs["state"]),
+                                                             "depth": np.asarray(obs["pixels/depth"])})
+  np.testing.assert_allclose(actions, np.tanh(outputs[:, :12]), atol=1e-5)
+  np.testing.assert_allclose(logits, outputs[:, -1], atol=1e-4)
 
 
 def test_motor_command_modes():
