@@ -221,6 +221,7 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
      "no checkpoint at no/such/dir"),
     (["-m", "mjx_setup.replay", "--policy", "no/such.npz"], "exported policy not found: no/such.npz"),
     (["eval.py", "single", "--terrain", "gaps"], "unknown terrain 'gaps' for single"),
+    (["eval.py", "single", "--backend", "c"], "--backend c is built for walk, not yet for single"),
     (["train.py", "walk", "--run-dir", "assets/policies/walk"],
      "assets/policies/walk already holds a run (latest, best, config.json); pass --resume"),
     (["train.py", "walk", "--resume", "--run-dir", "no/such/run"], "nothing to resume in no/such/run"),
