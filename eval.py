@@ -24,8 +24,8 @@ each run records its start, whether, where and how fast it switched, whether the
 back to walk, and where it ended (y, heading). The setup policy's switch is sampled there, its
 torques the mean, unless --sampled-roles says otherwise. --heading-hold STANCE SWING steers the walk
 policy back toward the course heading once the target has handed back to it (not in the paper;
-README, "Heading hold"); --start-x-from feet measures the start distance from the feet instead of
-the base (README, "Start distance"). Writes single_<terrain>.md/.json/.png to --out.
+docs/training.md, "Heading hold"); --start-x-from feet measures the start distance from the feet instead of
+the base (docs/training.md, "Start distance"). Writes single_<terrain>.md/.json/.png to --out.
 With --json the last stdout line is {"success": %, "distance": %, ...} (target: with "no_setup"
 {"success": %, "distance": %} and "value_check" when asked; single: {"setup": {...}, "no_setup":
 {...}}).
@@ -82,13 +82,13 @@ def parse_args(argv=None):
                  help="single: once the target hands back, steer the walk policy's hip-yaw targets "
                       "toward the course heading, STANCE (stance leg) and SWING (swing leg) rad "
                       "per rad of heading, both >= 0 (not in the paper; default: the setup run's "
-                      "config, 0 0 = off; README \"Heading hold\")")
+                      "config, 0 0 = off; docs/training.md \"Heading hold\")")
   p.add_argument("--start-x-from", choices=("base", "feet"), default=None,
                  help="single: what the paper's start distance (0-2.2 m before the block) measures: "
                       "'base', the base's x (the nearest ~0.24 m of starts then stand the robot on "
                       "the block's edge), or 'feet', the gap from the foremost point of the feet to "
                       "the foot of the block's face (default: the setup run's config, else 'base'; "
-                      "README \"Start distance\")")
+                      "docs/training.md \"Start distance\")")
   p.add_argument("--out", type=pathlib.Path, default=None,
                  help="single: directory for the results table (default runs/eval); export: for the "
                       "exported roles (default exported)")

@@ -73,12 +73,12 @@ def parse_args(argv=None):
   p.add_argument("--heading-hold", type=float, nargs=2, default=None, metavar=("STANCE", "SWING"),
                  help="setup: once the target hands back, steer the walk policy's hip-yaw targets "
                       "toward the course heading, STANCE (stance leg) and SWING (swing leg) rad "
-                      "per rad of heading, both >= 0 (not in the paper; default 0 0, off; README "
+                      "per rad of heading, both >= 0 (not in the paper; default 0 0, off; docs/training.md "
                       "\"Heading hold\")")
   p.add_argument("--start-x-from", default=None, choices=("base", "feet"),
                  help="setup: what the paper's start distance (0-2.2 m before the block) measures, "
                       "in training and its evaluations: the base's x (default) or the gap from the "
-                      "feet to the block (README \"Start distance\")")
+                      "feet to the block (docs/training.md \"Start distance\")")
   p.add_argument("--no-extended-reward", action="store_true",
                  help="setup: do not add the reward after the switch to the switching step (ablation)")
   p.add_argument("--extend-until", default=None, choices=("episode", "handback"),

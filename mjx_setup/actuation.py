@@ -9,7 +9,7 @@
   The policy still acts only through the 12 joint motors (no external forces); what changes is
   that an action of zero already swings the legs in the expert rhythm, so PPO only has to learn
   the balance corrections around it. On this 2-core CPU the paper's torque-level policy did not
-  learn to walk unassisted in 7M env steps (see README, "Walking policy"), which is why the walk
+  learn to walk unassisted in 7M env steps (docs/history.md, "Walk"), which is why the walk
   policy uses this mode.
 
 Both the MJX env and the native MuJoCo C replay call `motor_command` every physics step.
@@ -17,7 +17,7 @@ Both the MJX env and the native MuJoCo C replay call `motor_command` every physi
 A heading hold (`heading_hold`, off by default; not in the paper) can steer the walk policy's
 hip-yaw targets back toward the course heading, by default only after a target policy has handed
 back to it. The paper's robot state has no heading, so a walk policy cannot see that it has turned
-(README, "Heading hold": from the states a landing leaves, it drifts off course in ~20% of runs).
+(docs/training.md, "Heading hold": from the states a landing leaves, it drifts off course in ~20% of runs).
 """
 from __future__ import annotations
 

@@ -42,7 +42,7 @@ class CameraSpec:
   near: float = 0.25
   far: float = 2.0
   offset: tuple = (0.1, 0.0, 0.1)  # camera position in the base's yaw frame (m)
-  samples: int = 24                # coarse samples per ray (chosen by measurement: README)
+  samples: int = 24                # coarse samples per ray (chosen by measurement: docs/simulation.md)
   bisections: int = 2              # halvings of the first bracket before the linear solve
 
 

@@ -100,13 +100,13 @@ def default_config() -> ml_collections.ConfigDict:
       # start (the port's reading so far), or "feet", the gap from the footprint's foremost point
       # (turned by the start yaw) to the foot of the artifact's front face, one grid cell before
       # its start. Read as "base", the nearest ~0.24 m of starts put the toes over a block, and the
-      # reset stands the robot on its edge (README, "Setup policies", session 28).
+      # reset stands the robot on its edge (docs/training.md, "Start distance").
       start_x_from="base",
       start_y=0.6,               # |y| <= 0.6 m, uniform (paper)
       start_yaw=0.3,             # |yaw| <= 0.3 rad, uniform (paper)
       # Start-state randomisation (0: the nominal stance at rest). A target policy trained from the
-      # nominal stance alone fails from the stances another policy stops in (README, "Setup
-      # policies"); these widen the states it starts from.
+      # nominal stance alone fails from the stances another policy stops in (docs/history.md,
+      # "Jump target"); these widen the states it starts from.
       start_joint_noise=0.0,     # rad, uniform per leg joint, added to the nominal stance
       start_velocity_noise=0.0,  # uniform per velocity dof (m/s, rad/s)
       # Snapshots of the states another policy hands over from (start_states.py): a share of the
@@ -143,8 +143,8 @@ def default_config() -> ml_collections.ConfigDict:
       gait_amplitude_action=False,
       # What g scales: "swing" (the gait's swing only) or "swing_and_residual" (the policy's
       # residual too, so g blends the walk policy's motion with a PD hold of the stance: a walk-
-      # initialised policy's residual keeps it walking on a stance reference, README "Setup
-      # policies", session 19).
+      # initialised policy's residual keeps it walking on a stance reference, docs/history.md,
+      # "Setup policy").
       gait_action_scales="swing",
   ))
 

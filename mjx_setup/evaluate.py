@@ -29,7 +29,7 @@ class Episodes(NamedTuple):
   start_x: np.ndarray     # (N,) the base's x at each episode's start
   end_y: np.ndarray       # (N,) the base's y at each episode's end (the field is centred on y = 0)
   end_yaw: np.ndarray     # (N,) the base's heading (rad) there: a walker that turned away ends far
-                          # to the side (README, "Setup policies": falls after the hand-back)
+                          # to the side (docs/history.md, "Setup policy": the heading hold)
   trajectory: np.ndarray  # (steps of the shown episode, nq): its qpos per policy step, for rendering
   heights: np.ndarray     # (nrow, ncol): the shown episode's terrain
   shown: int = 0          # which episode `trajectory` is: the first that succeeded, else 0

@@ -15,7 +15,7 @@ would see.
 It writes the best keyframes in jump_reference.py's form (KEY_*), with the base height and forward
 speed that jump reaches at each keyframe time (the base keyframes the jump reward and the
 assistance follow), and the search's mean and best vector (.npz, for `--init`). No search so far
-has found a jump that lands (README, "The jump target policy"); jump_reference.py keeps the
+has found a jump that lands (docs/history.md, "Jump target"); jump_reference.py keeps the
 hand-set keyframes.
 """
 from __future__ import annotations

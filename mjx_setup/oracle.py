@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 from mjx_setup import terrain as terrain_lib
 
-DETECTION_DISTANCE = 1.5   # m before the artifact's start (our choice: see README "Oracle")
+DETECTION_DISTANCE = 1.5   # m before the artifact's start (our choice: docs/simulation.md, "Oracle")
 
 
 class OracleReading(NamedTuple):

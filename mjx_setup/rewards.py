@@ -89,7 +89,7 @@ def _motion_measures(inputs: RewardInputs):
 
 
 def walk(inputs: RewardInputs, params) -> Tuple[jax.Array, Dict[str, jax.Array]]:
-  """The walk policy's reward: expert-motion tracking + progress + posture - effort (issue 3)."""
+  """The walk policy's reward: expert-motion tracking + progress + posture - effort."""
   progress_speed, vx, vy, pose_error, tilt = _motion_measures(inputs)
   s, state = robot_state.SLICES, inputs.state
   terms = dict(
@@ -131,7 +131,7 @@ def jump_params() -> ml_collections.ConfigDict:
 
 
 def jump(inputs: RewardInputs, params) -> Tuple[jax.Array, Dict[str, jax.Array]]:
-  """The jump target policy's "original" reward (issue 4): expert-jump tracking + progress + landing.
+  """The jump target policy's "original" reward: expert-jump tracking + progress + landing.
 
   Kept as a named reward so the setup-policy rewards can evaluate the target's reward on any state.
   """

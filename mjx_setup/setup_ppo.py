@@ -70,7 +70,7 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
       # target succeeds from walking in 41-44% of runs switched 0.85-1.0 m out
       # (scripts/switch_distance.py), so PPO learns where to switch. At 40% the system starts as
       # "No Setup" (a switch within ~2 steps of detection); with the first target, runs at 1% and
-      # 5% learned never to switch (docs/setup_history.md).
+      # 5% learned never to switch (docs/history.md, "Setup policy").
       init_switch_prob=0.02,
       # One more action that scales the walk gait's swing (env `gait_amplitude_action`; at
       # initialisation the gait is unchanged). Off, the setup policy can only step in place.
@@ -87,7 +87,7 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
       # Training only: a share of the starts drawn from (near, far) m before the artifact instead
       # of the paper's 0-2.2 m (env `start_x_focus`), e.g. the near starts (within 0.35 m) that
       # the shipped run at 30.00M won in 1 of 43 evaluation runs, where No Setup won 2 (a 0.3
-      # share at 0-0.4 m for 7M env steps did not change that: docs/setup_history.md, session 24).
+      # share at 0-0.4 m for 7M env steps did not change that: docs/history.md, "Setup policy").
       start_x_focus=(0.0, 0.0),
       start_x_focus_share=0.0,    # in [0, 1]
       # (stance, swing) gains of the walk's heading hold once the target has handed back (env
@@ -115,7 +115,7 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
           episode_length=1000,
           # The goal does not end a training episode (walk walks on to the time limit or the
           # field's end, 8.7 m past the block): ended there, a switch that reached it would earn
-          # less AWTV than one after which the target dithers and falls (docs/setup_history.md).
+          # less AWTV than one after which the target dithers and falls (docs/history.md, "Setup policy").
           end_on_goal=False,
           eval_every=50,              # iterations between system evaluations (the mean, but
                                       # for eval_sampled_roles)

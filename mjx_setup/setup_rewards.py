@@ -19,7 +19,7 @@ Algorithm 1 adds r_hat whenever the current policy is not the setup policy, so a
 walk policy's steps count too: `extend_until` "episode" (the default) sums to the episode's end
 (a fall or the time limit; the goal too with setup_ppo's `end_on_goal`); "handback" stops where
 the target hands back to walk (our first reading, under which the setup policy learned never to
-switch: docs/setup_history.md).
+switch: docs/history.md, "Setup policy").
 Algorithm 1 as printed stores the switching step's reward and then adds it once more (the current
 policy is already the target when the "not setup" test runs); we count it once. Our oracle stops
 "detecting" once the base passes the block's end, which happens in the air; Algorithm 1's outer

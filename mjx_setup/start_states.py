@@ -3,7 +3,7 @@
 A target policy trained from its own start distribution only knows the value of states near it; a
 setup policy trained on AWTV goes wherever the target's value function rates a state too high (the
 paper's limitation paragraph: "if we allowed further training of the target policies ... include
-more states"; README, "Setup policies"). These are the states to train the target from: `recorder`
+more states"; docs/history.md, "Jump target"). These are the states to train the target from: `recorder`
 takes, per env and step of a system rollout, the state a role acted in; `select` keeps the setup
 policy's (each a state it might have switched in; one it did switch in is the target's first);
 `save` writes them and the env's `start_states` config draws from them (env.py).

@@ -60,7 +60,7 @@ def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.C
   cfg.target_reward = target_cfg.env.reward.copy_and_resolve_references()   # metrics["target_reward"]
   # The target hands back only once its motion has run its course (jump phase 1: 1.6 s after the
   # switch) as well as tau_theta. At the first tau_theta the robot is landing, still moving, and
-  # the walk policy fell from there in 92% of runs (README, "The jump target policy").
+  # the walk policy fell from there in 92% of runs (docs/history.md, "Jump target").
   cfg.handback_phase = 1.0
   if heading_hold is not None:
     cfg.heading_hold = actuation.default_heading_hold()

@@ -77,7 +77,7 @@ def run_config(kind: str = "walk", terrain: Optional[str] = None) -> ml_collecti
   env.end_on_success = False   # an episode's end at success would cut its return (env.py)
   ppo_cfg = ppo_config()
   if kind == "target":
-    # The jump target policy (issue 4): from a standing start 0.5-0.7 m before the block, follow the
+    # The jump target policy: from a standing start 0.5-0.7 m before the block, follow the
     # expert jump (jump_reference.py) over it and land; success is tau_theta held for 0.5 s. Same
     # action space as the walk policy (PD offsets), around its own expert motion.
     env.terrain = terrain
@@ -106,7 +106,7 @@ def run_config(kind: str = "walk", terrain: Optional[str] = None) -> ml_collecti
     env.curriculum.difficulty = 0.2
     env.curriculum.difficulty_step = 0.1
     env.curriculum.push_step = 0.1
-    ppo_cfg.num_timesteps = 80_000_000   # the jump run neared 90% unassisted at ~64M (README)
+    ppo_cfg.num_timesteps = 80_000_000   # the jump run neared 90% unassisted at ~64M (docs/history.md)
     ppo_cfg.episode_length = 180      # 3 s: the 1.6 s jump, 0.5 s settled and some slack
     ppo_cfg.num_eval_envs = 64
     ppo_cfg.num_evals = 60            # an eval is 64 x 180 steps: cheap; checkpoints follow evals
@@ -133,7 +133,7 @@ def run_config(kind: str = "walk", terrain: Optional[str] = None) -> ml_collecti
   return ml_collections.ConfigDict(dict(
       kind=kind, terrain=env.terrain, env=env, ppo=ppo_cfg, checkpoint_minutes=10.0,
       # First (deterministic, unassisted) Brax eval at or above this success rate is recorded in
-      # the manifest as time_to_criterion: issue 3's "time to walk" (95%), issue 4's 90% jumps.
+      # the manifest as time_to_criterion: the walk's "time to walk" (95%), a target's 90%.
       success_criterion=0.95 if kind == "walk" else 0.9))
 
 

@@ -1,6 +1,6 @@
 """Probe a setup policy: where it goes, what AWTV pays it there, and what a switch rule would give.
 
-  python scripts/probe_setup.py assets/setup_jump_in_progress/best --mode never
+  python scripts/probe_setup.py assets/policies/setup_jump/best --mode never
   python scripts/probe_setup.py runs/setup_basin1/latest --mode rule --episodes 100 --horizon 1200
   python scripts/probe_setup.py runs/setup_basin1/latest --mode never \\
       --start-states runs/states/gait1_at_0.5-0.9.npz --horizon 300
@@ -14,7 +14,7 @@ distances), in which the switch comes from --mode:
           of the block, slower than --rule-speed and within --rule-yaw of facing it. The minimum
           matters: the paper's starts stand still, so a rule allowed at the first step switches at
           once in every run that starts near the block, which is No Setup's behaviour
-          (docs/setup_history.md, session 18)
+          (docs/history.md, "Setup policy")
   stand   never switches, and acts with no residual and the gait amplitude at -1 (a PD hold of the
           gait's stance; needs a gait-control setup policy)
 Prints one JSON line: success / fell / switched, where it switched, the setup steps' distance,

@@ -4,7 +4,7 @@ oracle's detection distance swept.
   python scripts/switch_distance.py --distances 0.7 0.85 1.0 1.15 1.5 --json
 
 The paper's "No Setup Policy" row hands from the walk policy to the target policy the moment the
-oracle detects the artifact (ours: 1.5 m before it, README "Oracle"). Run with the detection
+oracle detects the artifact (ours: 1.5 m before it, docs/simulation.md, "Oracle"). Run with the detection
 distance d instead, it measures the switch a setup policy initialised from the walk policy could
 learn first, before any setting up: keep walking to d, then switch (starts nearer than d switch
 at once, standing). Each distance is one jitted batch of the system (system.rollout) on the same
@@ -20,10 +20,10 @@ import pathlib
 
 def parse_args(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("--walk-checkpoint", type=pathlib.Path, default=pathlib.Path("assets/walk_in_progress/best"),
+  p.add_argument("--walk-checkpoint", type=pathlib.Path, default=pathlib.Path("assets/policies/walk/best"),
                  help="the walk (default) policy")
   p.add_argument("--target-checkpoint", type=pathlib.Path,
-                 default=pathlib.Path("assets/target_jump_robust_in_progress/latest"),
+                 default=pathlib.Path("assets/policies/target_jump/latest"),
                  help="the target policy (its terrain is the one run)")
   p.add_argument("--distances", type=float, nargs="+", default=[0.7, 0.85, 1.0, 1.15, 1.5],
                  help="detection distances (m before the artifact), each > 0")

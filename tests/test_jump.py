@@ -1,4 +1,4 @@
-"""The jump target policy's pieces (issue 4): expert jump motion, jump reward, tau_theta, the guided
+"""The jump target policy's pieces: expert jump motion, jump reward, tau_theta, the guided
 curriculum's stages, and the assisted expert clearing the full block in MJX."""
 import jax
 import jax.numpy as jnp
