@@ -50,7 +50,7 @@ def policy_arrays(normalizer, policy_params, depth_pool: int) -> dict:
 
 
 def _swish(x):
-  return x / (1.0 + np.exp(-x))
+  return x * (0.5 + 0.5 * np.tanh(0.5 * x))   # x * sigmoid(x), without exp's overflow
 
 
 class NumpyPolicy:

@@ -385,7 +385,9 @@ def test_setup_run_logs_checkpoints_and_resumes(setup_run):
   with (out / "metrics.csv").open() as f:
     evals = list(csv.DictReader(f))
   assert [int(r["step"]) for r in evals] == [0, 32, 64, 96]
-  assert all(0.0 <= float(r["eval/episode_success"]) <= 1.0 for r in evals)
+  # best/ holds the params of the best evaluation over the run and its resume.
+  best = checkpoints.read_manifest(out / "best")["metrics"]["eval/episode_success"]
+  assert best == pytest.approx(max(float(r["eval/episode_success"]) for r in evals))
   with (out / "training.csv").open() as f:
     rows = list(csv.DictReader(f))
   assert [int(r["step"]) for r in rows] == [32, 64, 96]
@@ -411,8 +413,6 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
   assert float(states.qpos[:, 0].max()) < 0.0 and -2.3 < float(states.qpos[:, 0].min())
   assert 0.7 < float(states.qpos[:, 2].min()) and float(states.qpos[:, 2].max()) < 1.3
   assert report["sampled_roles"] == ["default", "setup"]   # (test_system covers the mean actions)
-  for row in ("setup", "no_setup"):
-    assert set(report[row]) >= {"success", "distance", "switched", "mean_switch_x"}
   assert report["env_steps"] == 96
   assert report["heading_hold"] == dict(stance=0.2, swing=0.1, from_handback=True)
   assert report["start_x_from"] == "feet"
@@ -426,7 +426,13 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
   # of the base, plus the one-cell foot of the block's face).
   starts = {row: [r["start"] for r in written["runs"][row]] for row in ("setup", "no_setup")}
   assert starts["setup"] == starts["no_setup"] and all(0.26 <= s <= 2.47 for s in starts["setup"])
-  assert sum(b["runs"] for b in written["by_start"]["setup"]) == 2
+  # Each row's summary is its runs' records: successes, switches, and the successes by start.
+  for row in ("setup", "no_setup"):
+    records = written["runs"][row]
+    assert report[row]["success"] == pytest.approx(100.0 * np.mean([r["success"] for r in records]))
+    assert report[row]["switched"] == pytest.approx(
+        100.0 * np.mean([r["switch_x"] is not None for r in records]))
+    assert sum(b["succeeded"] for b in written["by_start"][row]) == sum(r["success"] for r in records)
   # 16 steps (0.27 s) from the paper's starts (|y| <= 0.6 m): each run ends beside its start (a
   # fall may twist it, so its heading is only checked to be an angle).
   for run in written["runs"]["setup"]:
@@ -491,10 +497,13 @@ def test_probe_setup_reports_where_it_switched_and_what_awtv_paid(setup_run, cap
                      "--start-x", "0.6", "0.8", "--rule-min-setup-steps", "0", "--rule-far", "5",
                      "--rule-speed", "100", "--training-env"]) == 0
   report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-  assert report["mode"] == "rule" and report["episodes"] == 2
   assert report["switched"] == 100.0
+  quartiles = report["switch_m_before_block"]   # of where the runs switched
+  assert len(quartiles) == 3 and quartiles == sorted(quartiles)
   assert all(0.59 < d < 0.81 for d in report["switch_m_before_block"])
-  assert 0.0 <= report["success"] <= 100.0 and 0.0 <= report["fell"] <= 100.0
+  assert report["success"] + report["fell"] <= 100.0   # a run that reached the goal did not fall
+  # Every run switched, so the successful switches are the successful runs.
+  assert report.get("extended_reward_succeeded", {"runs": 0})["runs"] == round(report["success"] / 50)
   extended = [report[k]["runs"] for k in ("extended_reward_succeeded", "extended_reward_failed")
               if k in report]
   assert sum(extended) == 2
