@@ -76,8 +76,8 @@ def parse_args(argv=None):
                  help="single: comma-separated roles that sample their actions instead of taking "
                       "the mean (walk, setup, target; a sampled setup policy samples its switch too), "
                       "or 'switch': the setup policy's switch bit alone, its torques the mean "
-                      "(default 'switch': the learned switch is a per-step hazard, which the mean "
-                      "never fires; '' for the mean of every role)")
+                      "(default 'switch': the switch was learned as a per-step hazard and trained and "
+                      "evaluated sampled; '' for the mean of every role)")
   p.add_argument("--heading-hold", type=float, nargs=2, default=None, metavar=("STANCE", "SWING"),
                  help="single: once the target hands back, steer the walk policy's hip-yaw targets "
                       "toward the course heading, STANCE (stance leg) and SWING (swing leg) rad "
