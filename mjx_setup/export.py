@@ -64,13 +64,18 @@ class NumpyPolicy:
       self.a = {k: f[k] for k in f.files}
 
   @classmethod
+  def from_arrays(cls, arrays: dict) -> "NumpyPolicy":
+    """The policy of `policy_arrays` (what policy.npz holds), in memory."""
+    policy = cls.__new__(cls)
+    policy.a = arrays
+    return policy
+
+  @classmethod
   def from_checkpoint(cls, checkpoint) -> "NumpyPolicy":
-    """The policy of a training checkpoint, exported in memory (the arrays policy.npz would hold)."""
+    """The policy of a training checkpoint, exported in memory."""
     from mjx_setup import training
     params, cfg, _ = training.load_params(checkpoint)
-    policy = cls.__new__(cls)
-    policy.a = policy_arrays(params[0], params[1], int(cfg.ppo.depth_pool))
-    return policy
+    return cls.from_arrays(policy_arrays(params[0], params[1], int(cfg.ppo.depth_pool)))
 
   def __call__(self, state, depth):
     """The deterministic action (the mode of the tanh-Gaussian)."""
@@ -229,8 +234,7 @@ def export_system(setup_checkpoint, out, walk_checkpoint=None, target_checkpoint
     (out / name).mkdir(parents=True, exist_ok=True)
     np.savez(out / name / NPZ, **arrays)
     onnx.save(to_onnx(arrays), str(out / name / ONNX))
-    policy = NumpyPolicy.__new__(NumpyPolicy)
-    policy.a = arrays
+    policy = NumpyPolicy.from_arrays(arrays)
     want_action = np.tanh(outputs[role][:, :int(arrays["action_size"])])
     want_logit = outputs[role][:, -1]
     session = ort.InferenceSession(str(out / name / ONNX), providers=["CPUExecutionProvider"])

@@ -160,8 +160,7 @@ def test_a_setup_policys_switch_logit_exports_beside_its_actions(policy_and_inpu
   outputs = np.asarray(setup_nets.policy_network.apply(normalizer, setup, obs))
   assert outputs.shape == (16, 25)
   arrays = export.policy_arrays(normalizer, setup, depth_pool=4)
-  policy = export.NumpyPolicy.__new__(export.NumpyPolicy)
-  policy.a = arrays
+  policy = export.NumpyPolicy.from_arrays(arrays)
   np.testing.assert_allclose(policy(obs["state"], obs["pixels/depth"]), np.tanh(outputs[:, :12]), atol=1e-5)
   np.testing.assert_allclose(policy.switch_logit(obs["state"], obs["pixels/depth"]), outputs[:, -1], atol=1e-4)
   assert np.ptp(outputs[:, -1]) > 0.1   # it depends on the observation
