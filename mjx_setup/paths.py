@@ -23,13 +23,18 @@ def locate(path) -> pathlib.Path:
   return REPO / path
 
 
-def shipped(role: str, terrain: str | None = None) -> pathlib.Path:
-  """The shipped checkpoint of `role` (walk, target, setup) for `terrain`, relative to the repository
-  root; a role with no shipped policy raises a one-line error naming it."""
+def shipped_path(role: str, terrain: str | None = None) -> pathlib.Path:
+  """Where the shipped checkpoint of `role` (walk, target, setup) for `terrain` is, relative to the
+  repository root (as configs name it), whether or not it exists."""
   if role not in SHIPPED_CHECKPOINT:
     raise ValueError(f"unknown role {role!r} (one of: {', '.join(SHIPPED_CHECKPOINT)})")
   name = "walk" if role == "walk" else f"{role}_{terrain}"
-  path = pathlib.Path("assets/policies") / name / SHIPPED_CHECKPOINT[role]
+  return POLICIES.relative_to(REPO) / name / SHIPPED_CHECKPOINT[role]
+
+
+def shipped(role: str, terrain: str | None = None) -> pathlib.Path:
+  """shipped_path, checked: a role with no shipped policy raises a one-line error naming it."""
+  path = shipped_path(role, terrain)
   if not (REPO / path).is_dir():
     shipped_names = sorted(p.name for p in POLICIES.iterdir() if p.is_dir()) if POLICIES.is_dir() else []
     raise FileNotFoundError(f"no shipped {role} policy for {terrain!r}: {path} is missing (shipped: "

@@ -23,6 +23,7 @@ from mjx_setup import depth as depth_lib
 from mjx_setup import env as env_lib
 from mjx_setup import evaluate
 from mjx_setup import export
+from mjx_setup import paths
 from mjx_setup import reference
 from mjx_setup import robot
 from mjx_setup import robot_state
@@ -114,9 +115,9 @@ def _depth(model, data, env):
 
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("--policy", default="assets/policies/walk/export/policy.npz",
+  p.add_argument("--policy", default=str(paths.shipped_path("walk").parent / "export" / export.NPZ),
                  help="policy.npz written by mjx_setup.export (default: the shipped walk's)")
-  p.add_argument("--checkpoint", default="assets/policies/walk/best",
+  p.add_argument("--checkpoint", default=str(paths.shipped_path("walk")),
                  help="the checkpoint it was exported from (for its env config: terrain, starts; "
                       "default: the shipped walk)")
   p.add_argument("--episodes", type=int, default=100, help="episodes, run one after another")

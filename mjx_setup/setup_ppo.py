@@ -59,10 +59,10 @@ def run_config(terrain: str = "jump") -> ml_collections.ConfigDict:
                      f"{training.TARGET_TERRAINS}")
   return ml_collections.ConfigDict(dict(
       kind="setup", terrain=terrain,
-      walk_checkpoint="assets/policies/walk/" + paths.SHIPPED_CHECKPOINT["walk"],
+      walk_checkpoint=str(paths.shipped_path("walk")),
       # The shipped target (for the jump: fine-tuned from perturbed stances and the setup policy's
       # own states; its first stage succeeded only from about its own start pose).
-      target_checkpoint=f"assets/policies/target_{terrain}/" + paths.SHIPPED_CHECKPOINT["target"],
+      target_checkpoint=str(paths.shipped_path("target", terrain)),
       init="walk",                # "walk": the walk policy's params (paper); "random" (--no-init)
       # Switch probability per step at initialisation (the switch logit's bias). The walk policy
       # never switches (deterministic: logit < 0), but PPO must be able to try switching. At 2% a
