@@ -4,6 +4,8 @@
   python eval.py walk --episodes 100 --json
   python eval.py target --terrain jump --walk-checkpoint assets/policies/walk/best --value-check
   python eval.py single --terrain jump --checkpoint runs/setup_jump/latest --json
+  python eval.py sequence --json       # 1000 runs over the five artifacts, shuffled per run
+  python eval.py sequence --without jump
 
 Every checkpoint defaults to the shipped policy (assets/policies/<role>_<terrain>/: walk/best,
 target_<terrain>/latest, setup_<terrain>/best); single takes the walk and target its setup policy
@@ -29,6 +31,15 @@ the base (docs/training.md, "Start distance"). Writes single_<terrain>.md/.json/
 With --json the last stdout line is {"success": %, "distance": %, ...} (target: with "no_setup"
 {"success": %, "distance": %} and "value_check" when asked; single: {"setup": {...}, "no_setup":
 {...}}).
+sequence: the paper's sequence tables: --episodes runs (default 1000) over every artifact once,
+shuffled per run (--without drops some: the paper's second table drops the jump), each run with
+and without setup policies on the same terrains and starts, one jitted batch per row. Each
+artifact is served by its shipped setup policy and the target it was trained against, else by its
+shipped target alone, else by the walk (named in the output). Prints success and distance %,
+failures by artifact and on flat ground, and who served each artifact, beside the paper's; writes
+sequence_<set>.md/.json/.png to --out; the last stdout line is {"runs": N, "artifacts": [...],
+"with_setup": {"success", "distance", "failures", "roles"}, "without_setup": {...}, "seconds":
+{"compile", "run"}}.
 """
 from __future__ import annotations
 
@@ -39,9 +50,11 @@ import sys
 
 def parse_args(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("kind", nargs="?", default="single", choices=("walk", "target", "single", "export"),
+  p.add_argument("kind", nargs="?", default="single",
+                 choices=("walk", "target", "single", "sequence", "export"),
                  help="walk: the default policy alone on flat ground; target: a target policy alone; "
                       "single: the switching system with and without the setup policy (default); "
+                      "sequence: every artifact in a random order, with and without setup policies; "
                       "export: every role of the switching system to NumPy and ONNX, checked "
                       "against JAX, with system.json (roles, rules, action law; --out, default "
                       "exported/)")
@@ -49,10 +62,14 @@ def parse_args(argv=None):
   p.add_argument("--checkpoint", type=pathlib.Path, default=None,
                  help="checkpoint directory (with manifest.json and params/); default the shipped "
                       "one: assets/policies/walk/best, target_<terrain>/latest or setup_<terrain>/best")
-  p.add_argument("--episodes", type=int, default=100, help="episodes, all run in one batch")
+  p.add_argument("--episodes", type=int, default=None,
+                 help="episodes, all run in one batch (default 100; sequence 1000, the paper's)")
+  p.add_argument("--without", default="",
+                 help="sequence: comma-separated artifacts to leave out (e.g. jump: the paper's "
+                      "four-artifact table)")
   p.add_argument("--horizon", type=int, default=None,
                  help="policy steps per episode (default: the run's episode_length; 1200 for "
-                      "No Setup Policy)")
+                      "No Setup Policy; sequence: the course at 0.5 m/s)")
   p.add_argument("--seed", type=int, default=123, help="PRNG seed of the starts and terrains")
   p.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
   p.add_argument("--assist", type=float, default=0.0,
@@ -69,17 +86,18 @@ def parse_args(argv=None):
                       "or 'evaluation_stochastic' with --stochastic)")
   p.add_argument("--walk-checkpoint", type=pathlib.Path, default=None,
                  help="target: also evaluate No Setup Policy (walk policy, then this target policy); "
-                      "single: the walk policy (default: the setup run's)")
+                      "single, sequence: the walk policy (default: the setup run's, else "
+                      "the shipped walk)")
   p.add_argument("--target-checkpoint", type=pathlib.Path, default=None,
                  help="single: the target policy (default: the setup run's)")
   p.add_argument("--sampled-roles", default=None,
-                 help="single: comma-separated roles that sample their actions instead of taking "
+                 help="single, sequence: comma-separated roles that sample their actions instead of taking "
                       "the mean (walk, setup, target; a sampled setup policy samples its switch too), "
                       "or 'switch': the setup policy's switch bit alone, its torques the mean "
                       "(default 'switch': the switch was learned as a per-step hazard and trained and "
                       "evaluated sampled; '' for the mean of every role)")
   p.add_argument("--heading-hold", type=float, nargs=2, default=None, metavar=("STANCE", "SWING"),
-                 help="single: once the target hands back, steer the walk policy's hip-yaw targets "
+                 help="single, sequence: once a target hands back, steer the walk policy's hip-yaw targets "
                       "toward the course heading, STANCE (stance leg) and SWING (swing leg) rad "
                       "per rad of heading, both >= 0 (not in the paper; default: the setup run's "
                       "config, 0 0 = off; docs/training.md \"Heading hold\")")
@@ -90,7 +108,7 @@ def parse_args(argv=None):
                       "the foot of the block's face (default: the setup run's config, else 'base'; "
                       "docs/training.md \"Start distance\")")
   p.add_argument("--out", type=pathlib.Path, default=None,
-                 help="single: directory for the results table (default runs/eval); export: for the "
+                 help="single, sequence: directory for the results tables (default runs/eval); export: for the "
                       "exported roles (default exported)")
   p.add_argument("--value-check", action="store_true",
                  help="target (with --walk-checkpoint): TD error of the target's value function on "
@@ -121,7 +139,16 @@ def main(argv=None):
   import numpy as np
   from mjx_setup import env as env_lib
   from mjx_setup import cli, evaluate, paths, reference, training
+  cli.use_compilation_cache()
 
+  if args.episodes is None:
+    args.episodes = 1000 if args.kind == "sequence" else 100
+  if args.episodes < 1:
+    raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+  if args.without and args.kind != "sequence":
+    raise ValueError(f"--without goes with sequence, not {args.kind}")
+  if args.kind == "sequence":
+    return sequence_eval(args)
   if args.kind in ("target", "single", "export") and args.terrain is None:
     args.terrain = "jump"
   if args.kind in ("target", "single", "export") and args.terrain not in training.TARGET_TERRAINS:
@@ -245,6 +272,75 @@ def export_system(args):
   return 0
 
 
+def sequence_eval(args):
+  """eval.py sequence: both rows of the paper's sequence table (see the docstring)."""
+  import json
+  import time
+  import jax
+  from tqdm import tqdm
+  from mjx_setup import artifacts, sequence, system
+  for flag, value in (("--terrain", args.terrain), ("--checkpoint", args.checkpoint),
+                      ("--target-checkpoint", args.target_checkpoint), ("--start-x-from", args.start_x_from),
+                      ("--save-states", args.save_states), ("--gif", args.gif), ("--strip", args.strip)):
+    if value is not None:
+      raise ValueError(f"{flag} does not go with sequence")
+  if args.stochastic or args.value_check or args.assist or args.record or args.backend != "mjx":
+    raise ValueError("--stochastic, --value-check, --assist, --record and --backend c do not go "
+                     "with sequence")
+  left_out = [n for n in args.without.split(",") if n]
+  for name in left_out:
+    if name not in artifacts.NAMES:
+      raise ValueError(f"unknown artifact {name!r} in --without; expected some of "
+                       f"{', '.join(artifacts.NAMES)}")
+  names = tuple(n for n in artifacts.NAMES if n not in left_out)
+  roles = "switch" if args.sampled_roles is None else args.sampled_roles
+  sampled = system.role_indices([r for r in roles.split(",") if r])
+  key = jax.random.PRNGKey(args.seed)
+  result = {"runs": args.episodes, "artifacts": list(names), "seed": args.seed}
+  seconds = {"compile": 0.0, "run": 0.0}
+  shown = grid = None
+  for row in sequence.ROWS:
+    setup, env, serving = sequence.load(names, row == "with_setup", args.heading_hold,
+                                        walk_checkpoint=args.walk_checkpoint)
+    setup = setup._replace(sampled=sampled)
+    horizon = args.horizon or sequence.horizon_for(env)
+    rollout = system.make_rollout(env, setup.apply_fn, setup.distribution, args.episodes, horizon,
+                                  setup.sampled, table=setup.table)
+    fallbacks = [n for n, s in serving.items() if s.target is None]
+    print(f"{sequence.ROW_NAMES[row]}: " + ", ".join(f"{n}: {s.label()}" for n, s in serving.items()))
+    if fallbacks:
+      print(f"  no policies of their own, walked over by the walk policy: {', '.join(fallbacks)}")
+    rollout.compile(setup.policies, key)
+    first_compile_s = rollout.timing["compile_seconds"]
+    t1 = time.time()
+    with tqdm(total=horizon, unit="step", desc=f"{row} ({args.episodes} runs)", dynamic_ncols=True,
+              file=sys.stderr) as bar:
+      def progress(done, total, running):
+        bar.update(done - bar.n)
+        bar.set_postfix(running=running)
+      episodes, switches = rollout(setup.policies, key, progress)
+    compile_s = rollout.timing["compile_seconds"]     # ahead of the run and for each packed batch
+    run_s = time.time() - t1 - (compile_s - first_compile_s)
+    seconds["compile"] = round(seconds["compile"] + compile_s, 1)
+    seconds["run"] = round(seconds["run"] + run_s, 1)
+    result[row] = sequence.summarise(episodes, switches, serving, env.grid)
+    result[row]["horizon"] = horizon
+    result[row]["heading_hold"] = list(args.heading_hold or (0.0, 0.0))
+    print(f"{sequence.ROW_NAMES[row]}: Success {result[row]['success']:.1f}%  Distance "
+          f"{result[row]['distance']:.1f}%  failures {result[row]['failures']}  "
+          f"({compile_s:.0f} s compile, {run_s:.0f} s run)")
+    if row == "with_setup":
+      shown, grid = episodes, env.grid
+  result.update(seconds=seconds, sampled_roles=[system.SAMPLED_NAMES[r] for r in sampled],
+                start=f"{sequence.START_BEFORE} m before the first artifact", engine=engine())
+  written = sequence.write(args.out or pathlib.Path("runs") / "eval", result, shown, grid)
+  print(written["md"].read_text(), end="")
+  print(f"wrote {', '.join(str(p) for p in written.values())}")
+  if args.json:
+    print(json.dumps(result))
+  return 0
+
+
 def single(args):
   """eval.py single: No Setup Policy and Setup Policy on the same starts (see the docstring)."""
   import jax
@@ -323,5 +419,7 @@ def single(args):
 
 
 if __name__ == "__main__":
+  import os   # before jax: a program loaded back from the compilation cache logs a spurious XLA:CPU
+  os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")   # "machine type" error per load; fatal only
   from mjx_setup import cli
   sys.exit(cli.run(main))

@@ -136,7 +136,8 @@ def setup_config(args):
 
 def main(argv=None):
   args = parse_args(argv)
-  from mjx_setup import training  # heavy imports after --help
+  from mjx_setup import cli, training  # heavy imports after --help
+  cli.use_compilation_cache()
 
   if args.kind in ("target", "setup") and args.terrain is None:
     raise ValueError(f"{args.kind} needs --terrain (one of: {', '.join(training.TARGET_TERRAINS)})")
@@ -184,5 +185,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
+  import os   # before jax: a program loaded back from the compilation cache logs a spurious XLA:CPU
+  os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")   # "machine type" error per load; fatal only
   from mjx_setup import cli
   sys.exit(cli.run(main))

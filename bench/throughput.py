@@ -24,6 +24,7 @@ import numpy as np
 from mujoco import mjx
 from mujoco import rollout
 
+from mjx_setup import artifacts
 from mjx_setup import depth as depth_lib
 from mjx_setup import robot
 from mjx_setup import terrain as terrain_lib
@@ -54,7 +55,7 @@ def main(argv=None):
 
   key = jax.random.PRNGKey(args.seed)
   k_terrain, k_ctrl = jax.random.split(key)
-  terrains = jax.vmap(lambda k: terrain_lib.make_single(k, terrain_lib.JUMP, 1.0))(
+  terrains = jax.vmap(lambda k: terrain_lib.make_single(k, artifacts.get("jump").code, 1.0))(
       jax.random.split(k_terrain, n))
   hfield = jax.vmap(lambda h: terrain_lib.to_hfield_data(h, grid))(terrains.heights)
   ctrl = 0.1 * jax.random.normal(k_ctrl, (n, steps, model.nu))

@@ -6,6 +6,19 @@ import sys
 from typing import Callable
 
 
+def use_compilation_cache() -> str:
+  """Keeps compiled XLA programs across runs, one cache per user (MJX_SETUP_JAX_CACHE overrides
+  ~/.cache/mjx_setup/jax): a second evaluation skips most of its compile. Returns the directory."""
+  import os
+  import pathlib
+  import jax
+  cache = os.environ.get("MJX_SETUP_JAX_CACHE", str(
+      pathlib.Path(os.environ.get("XDG_CACHE_HOME", pathlib.Path.home() / ".cache")) / "mjx_setup" / "jax"))
+  jax.config.update("jax_compilation_cache_dir", cache)
+  jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+  return cache
+
+
 def run(main: Callable[[], int]) -> int:
   try:
     return main()

@@ -93,6 +93,7 @@ def gait_scaled(action, ref_joints, stance, walking, scale_residual: bool):
 def default_config() -> ml_collections.ConfigDict:
   return ml_collections.ConfigDict(dict(
       terrain="jump",            # a terrain name (terrain.TERRAIN_NAMES) or "sequence"
+      sequence_artifacts=(),     # "sequence": the artifact names, shuffled per episode; (): all five
       difficulty=1.0,            # in [0, 1]; 1 is the paper's terrain (0.5 m block)
       substeps=2,                # physics steps per policy step: 60 Hz control
       start_x=terrain_lib.START_X_RANGE,   # m before the (first) artifact, uniform (paper)
@@ -119,7 +120,7 @@ def default_config() -> ml_collections.ConfigDict:
       start_x_focus_share=0.0,   # in [0, 1]: the share of resets drawn from start_x_focus
       min_height=0.6,            # fall: base less than this above the terrain under it (m)
       max_tilt=0.8,              # fall: |pitch| or |roll| above this (rad)
-      detection_distance=oracle_lib.DETECTION_DISTANCE,
+      detection_distance=None,   # m, the oracle's for every artifact; None: each artifact's own
       depth="inline",            # "inline" (per env), "external" (BatchedDepthWrapper) or "off"
       camera=ml_collections.ConfigDict(dict(samples=depth_lib.DEFAULT_CAMERA.samples,
                                             bisections=depth_lib.DEFAULT_CAMERA.bisections)),
@@ -165,6 +166,13 @@ class SimState:
 def _check_config(config):
   if config.terrain != terrain_lib.SEQUENCE:
     terrain_lib.terrain_code(config.terrain)
+  names = tuple(config.get("sequence_artifacts", ()))
+  for name in names:
+    if name not in terrain_lib.TERRAIN_NAMES[1:]:
+      raise ValueError(f"unknown artifact {name!r} in config.sequence_artifacts; expected some of "
+                       f"{', '.join(terrain_lib.TERRAIN_NAMES[1:])}")
+  if len(set(names)) != len(names):
+    raise ValueError(f"config.sequence_artifacts names an artifact twice: {names}")
   terrain_lib.check_difficulty(config.difficulty)
   if config.depth not in ("inline", "external", "off"):
     raise ValueError(f"config.depth must be 'inline', 'external' or 'off', got {config.depth!r}")
@@ -213,6 +221,8 @@ class BipedEnv(Env):
     self._reward_fn = rewards_lib.get(config.reward.name)[0]
     self._sequence = config.terrain == terrain_lib.SEQUENCE
     self._kind = None if self._sequence else terrain_lib.terrain_code(config.terrain)
+    self._sequence_codes = tuple(terrain_lib.terrain_code(n) for n in
+                                 config.get("sequence_artifacts", ())) or terrain_lib.ARTIFACT_TYPES
     self._gear = jnp.asarray(self.mj_model.actuator_gear[:, 0], jnp.float32)
     self._motion = reference_lib.motion(config.reference)
     target_reference = config.get("target_reference")
@@ -245,13 +255,19 @@ class BipedEnv(Env):
     return "mjx"
 
   @property
+  def slots(self) -> int:
+    """Artifacts on each episode's terrain."""
+    return len(self._sequence_codes) if self._sequence else 1
+
+  @property
   def dt(self) -> float:
     return PHYSICS_DT * self.config.substeps
 
   def reset(self, rng: jax.Array) -> State:
     k_terrain, k_start = jax.random.split(rng)
     if self._sequence:
-      terrain = terrain_lib.make_sequence(k_terrain, self.config.difficulty, self.grid)
+      terrain = terrain_lib.make_sequence(k_terrain, self.config.difficulty, self.grid,
+                                          self._sequence_codes)
     else:
       terrain = terrain_lib.make_single(k_terrain, self._kind, self.config.difficulty, self.grid)
     return self.reset_to(k_start, terrain)
@@ -330,9 +346,12 @@ class BipedEnv(Env):
     level = state.info.get("assist", jnp.zeros(()))
     push = state.info.get("push_force", jnp.zeros(3))
     role = state.info.get("role", controller_lib.DEFAULT)
-    ref_joints, ref_height, ref_speed, above_terrain = self._expert(sim.phase, role)
+    # Whether the acting policy follows the target's own motion (a system env's info says so per
+    # env: a target without a motion of its own walks on the gait).
+    target_motion = state.info.get("own_motion", role == controller_lib.TARGET)
+    ref_joints, ref_height, ref_speed, above_terrain = self._expert(sim.phase, target_motion)
     if self._gait_action:
-      action, ref_joints = gait_scaled(action, ref_joints, self._stance, role != controller_lib.TARGET,
+      action, ref_joints = gait_scaled(action, ref_joints, self._stance, ~target_motion,
                                        self._gait_scales_residual)
     if self._heading_hold is not None:
       held = actuation_lib.heading_held(ref_joints, robot_state.yaw_of(sim.data.qpos[3:7]),
@@ -349,7 +368,7 @@ class BipedEnv(Env):
     ctrl = data.ctrl   # the last physics step's torques (the effort penalty's input)
     contacts = self.foot_contacts(data)
     swing = robot_state.update_swing(sim.swing, contacts, sim.contacts)
-    phase = self._advance(sim.phase, jnp.any(swing != sim.swing), swing, role)
+    phase = self._advance(sim.phase, jnp.any(swing != sim.swing), swing, target_motion)
     new = sim.replace(data=data, contacts=contacts, swing=swing, phase=phase,
                       physics_steps=sim.physics_steps + self.config.substeps)
     vec = self.state_vector(new, sim.contacts)
@@ -365,7 +384,8 @@ class BipedEnv(Env):
       reached = new.settled >= self.config.settle_steps
     success = reached & ~sim.succeeded     # the step it first succeeds (a metric summed per episode)
     new = new.replace(succeeded=sim.succeeded | reached)
-    reward, terms = self._reward(new, vec, state.obs["state"], ctrl, prev_x, fell, tau_theta, role)
+    reward, terms = self._reward(new, vec, state.obs["state"], ctrl, prev_x, fell, tau_theta,
+                                 target_motion)
     depth = state.obs["pixels/depth"]
     if self.config.depth == "inline":
       depth = jax.lax.cond(new.physics_steps % DEPTH_EVERY == 0,
@@ -380,7 +400,7 @@ class BipedEnv(Env):
                **{f"reward/{k}": v for k, v in terms.items()}}
     if self._target_motion is not None:
       metrics["target_reward"] = self._target_reward(new, vec, state.obs["state"], ctrl, prev_x,
-                                                     fell, tau_theta, role)
+                                                     fell, tau_theta, target_motion)
     # Training does not end an episode at success: with positive rewards per step, an episode that
     # ends there earns less than one that dawdles (the walk slowed down, the jump avoided settling).
     end = reached if self.config.get("end_on_success", True) else jnp.zeros((), bool)
@@ -388,31 +408,32 @@ class BipedEnv(Env):
     return state.replace(pipeline_state=new, obs=obs, reward=reward, done=done, metrics=metrics)
 
   # -- pieces ----------------------------------------------------------------------------------
-  def _motions(self, role):
+  def _motions(self, target_motion):
     """[(motion module, its params, weight)]: the expert motion(s) and whether each drives now.
 
     A system env (`config.target_reference`, see system.py) runs the default motion for the
-    default and setup policies and the target's motion while the target policy acts (`role`)."""
+    default and setup policies and the target's motion while the target policy acts on it
+    (`target_motion`)."""
     own = [(self._motion, self.config.reference, True)]
     if self._target_motion is None:
       return own
-    is_target = role == controller_lib.TARGET
+    is_target = target_motion
     return [(self._motion, self.config.reference, ~is_target),
             (self._target_motion, self.config.target_reference, is_target)]
 
-  def _expert(self, phase, role):
+  def _expert(self, phase, target_motion):
     """(joint angles, base height, forward speed, height is above terrain) of the acting motion."""
     out = None
-    for motion, params, on in self._motions(role):
+    for motion, params, on in self._motions(target_motion):
       joints = motion.joint_targets(phase, params)
       height, speed = motion.base_targets(phase, params)
       now = (joints, height, speed, jnp.asarray(motion.HEIGHT_ABOVE_TERRAIN))
       out = now if out is None else jax.tree.map(lambda a, b: jnp.where(on, a, b), now, out)
     return out
 
-  def _advance(self, phase, swing_flipped, swing, role):
+  def _advance(self, phase, swing_flipped, swing, target_motion):
     out = None
-    for motion, params, on in self._motions(role):
+    for motion, params, on in self._motions(target_motion):
       now = motion.advance(phase, self.dt, params, swing_flipped, swing)
       out = now if out is None else jnp.where(on, now, out)
     return out
@@ -477,17 +498,18 @@ class BipedEnv(Env):
         ref_height=ref_height, ref_speed=ref_speed, tau_theta=tau_theta)
 
   def _reward(self, sim: SimState, vec, prev_vec, action, prev_x, fell, tau_theta,
-              role=controller_lib.DEFAULT):
-    ref_joints, ref_height, ref_speed, _ = self._expert(sim.phase, role)
+              target_motion=False):
+    ref_joints, ref_height, ref_speed, _ = self._expert(sim.phase, target_motion)
     inputs = self._reward_inputs(sim, vec, prev_vec, action, prev_x, fell, tau_theta,
                                  ref_joints, ref_height, ref_speed)
     return self._reward_fn(inputs, self.config.reward.params)
 
-  def _target_reward(self, sim: SimState, vec, prev_vec, action, prev_x, fell, tau_theta, role):
+  def _target_reward(self, sim: SimState, vec, prev_vec, action, prev_x, fell, tau_theta,
+                     target_motion):
     """A system env's step scored by the target policy's own reward: its motion at its own clock
     while it acts, else at its start (the reward r_t that setup-policy rewards build on)."""
     tref = self.config.target_reference
-    phase = jnp.where(role == controller_lib.TARGET, sim.phase, 0.0)
+    phase = jnp.where(target_motion, sim.phase, 0.0)
     height, speed = self._target_motion.base_targets(phase, tref)
     inputs = self._reward_inputs(sim, vec, prev_vec, action, prev_x, fell, tau_theta,
                                  self._target_motion.joint_targets(phase, tref), height, speed)

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 from typing import Callable, NamedTuple, Optional, Tuple
 
+import functools
+import time
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -32,8 +35,13 @@ class Episodes(NamedTuple):
                           # to the side (docs/history.md, "Setup policy": the heading hold)
   trajectory: np.ndarray  # (steps of the shown episode, nq): its qpos per policy step, for rendering
   heights: np.ndarray     # (nrow, ncol): the shown episode's terrain
-  shown: int = 0          # which episode `trajectory` is: the first that succeeded, else 0
+  shown: int = 0          # which episode `trajectory` is: the first that succeeded, else the
+                          # farthest (of the first SHOWN_CANDIDATES)
   recorded: Optional[dict] = None   # make_run's `record` per step, (horizon, N, ...), if asked
+  max_x: Optional[np.ndarray] = None            # (N,) the base's farthest x while running
+  artifact_types: Optional[np.ndarray] = None   # (N, K) each episode's terrain: artifact codes,
+  artifact_starts: Optional[np.ndarray] = None  # their start x
+  artifact_ends: Optional[np.ndarray] = None    # and end x
 
   def summary(self) -> dict:
     return {"episodes": int(self.success.shape[0]),
@@ -73,66 +81,164 @@ def run(env: env_lib.BipedEnv, act: Callable, key: jax.Array, episodes: int, hor
   return make_run(env, lambda _, state, k: act(state, k), episodes, horizon, info)(None, key)
 
 
+CHUNK = 60                   # policy steps per jitted chunk (1 s of control)
+SHOWN_CANDIDATES = 8         # episodes whose trajectory is kept for a picture
+BATCH_LEVELS = (256, 64, 16)  # batch sizes the still-running episodes are packed into
+
+
 def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
              info: Optional[dict] = None, record: Optional[Callable] = None) -> Callable:
-  """`run` compiled once for any params: returns `run_with(params, key) -> (Episodes, final info)`
-  for an actor `act(params, state, key) -> (action, state)` (a training loop evaluates new params
-  without recompiling). `record(state) -> dict of (N, ...)`, if given, is applied at every step to
-  the state the action was chosen in (after `act`) and returned as Episodes.recorded."""
+  """`run` compiled once for any params: returns `run_with(params, key, progress=None) ->
+  (Episodes, final info)` for an actor `act(params, state, key) -> (action, state)` (a training
+  loop evaluates new params without recompiling). `record(state) -> dict of (N, ...)`, if given,
+  is applied at every step to the state the action was chosen in (after `act`) and returned as
+  Episodes.recorded.
+
+  The rollout runs as jitted chunks of CHUNK steps from a Python loop that stops once every
+  episode has ended (or at the horizon), and `progress(steps done, horizon, episodes still
+  running)` is called after each chunk. In a batch larger than every BATCH_LEVELS size, once at
+  most a quarter of it still runs, the running episodes (and the first SHOWN_CANDIDATES, kept for
+  the picture) are packed into the smallest level that holds them, so ended episodes stop costing
+  steps (not with `record`, which keeps every episode's steps). Packing is deterministic, but a
+  packed episode draws its sampled actions from other rows of the step's random numbers: a batch
+  of at most 256 episodes (every single-terrain table) runs unpacked, as one batch throughout.
+  `run_with.timing` holds "compile_seconds", the time spent compiling (each batch size once), and
+  "batch_sizes", those the last run used."""
   if episodes < 1 or horizon < 1:
     raise ValueError(f"need episodes >= 1 and horizon >= 1, got {episodes}, {horizon}")
   wrapped = env_lib.BatchedDepthWrapper(env_lib.brax_training.VmapWrapper(env)) \
       if env.config.depth == "external" else env_lib.brax_training.VmapWrapper(env)
+  chunks = -(-horizon // CHUNK)
+  shown_from = min(episodes, SHOWN_CANDIDATES)
+
+  def outcome(state):
+    qpos = state.pipeline_state.data.qpos
+    return dict(success=state.pipeline_state.succeeded, fell=state.metrics["fell"] > 0,
+                x=qpos[:, 0], y=qpos[:, 1], quat=qpos[:, 3:7],
+                info={k: state.info[k] for k in (info or {})})
+
+  def body(params, keys, carry, t):
+    state, alive, steps, x_max, end = carry
+    alive = alive & (t < horizon)          # the last chunk's steps past the horizon do nothing
+    action, state = act(params, state, keys[t])
+    recorded = record(state) if record else {}
+    state = wrapped.step(state, action)
+    # An env whose episode ended runs on, its outcome kept from its end. Freezing its whole state
+    # instead froze the batch's depth clock with it (BatchedDepthWrapper reads env 0's), and the
+    # other envs' depth images stopped refreshing once env 0's episode was over.
+    now = outcome(state)
+    end = jax.tree.map(lambda new, old: jnp.where(alive.reshape((-1,) + (1,) * (new.ndim - 1)),
+                                                  new, old), now, end)
+    carry = (state, alive & ~(state.done > 0), steps + alive,
+             jnp.where(alive, jnp.maximum(x_max, now["x"]), x_max), end)
+    return carry, (state.pipeline_state.data.qpos[:shown_from], recorded)
+
+  def step_keys(key):
+    """The batch's key at each step (padded to whole chunks with the last)."""
+    keys = jax.random.split(jax.random.split(key)[1], horizon)
+    return jnp.concatenate([keys, jnp.repeat(keys[-1:], chunks * CHUNK - horizon, axis=0)])
 
   @jax.jit
-  def go(params, key):
-    k_act = jax.random.split(key)[1]
+  def begin(params, key):
     state = wrapped.reset(start_keys(key, episodes))
     state.info.update(info or {})
-    start_x = state.pipeline_state.start_x
+    carry = (state, jnp.ones(episodes, bool), jnp.zeros(episodes, jnp.int32),
+             state.pipeline_state.start_x, outcome(state))
+    keys = step_keys(key)
+    shapes = jax.eval_shape(lambda c: body(params, keys, c, 0)[1], carry)
+    buffers = jax.tree.map(lambda x: jnp.zeros((chunks * CHUNK,) + x.shape, x.dtype), shapes)
     terrain = state.pipeline_state.terrain
-    goal_x = terrain.artifact_end[:, 0] if env.config.get("success") == "tau_theta" else terrain.goal_x
+    fixed = dict(start_x=state.pipeline_state.start_x, goal_x=terrain.goal_x,
+                 artifact_types=terrain.artifact_type, artifact_starts=terrain.artifact_start,
+                 artifact_ends=terrain.artifact_end, heights=terrain.heights[:shown_from])
+    return carry, buffers, keys, fixed
 
-    def outcome(state):
-      qpos = state.pipeline_state.data.qpos
-      return dict(success=state.pipeline_state.succeeded, fell=state.metrics["fell"] > 0,
-                  x=qpos[:, 0], y=qpos[:, 1], quat=qpos[:, 3:7],
-                  info={k: state.info[k] for k in (info or {})})
+  @functools.partial(jax.jit, donate_argnums=(1, 2))
+  def advance(params, carry, buffers, keys, i):
+    steps = i * CHUNK + jnp.arange(CHUNK)
+    carry, out = jax.lax.scan(functools.partial(body, params, keys), carry, steps)
+    buffers = jax.tree.map(lambda b, o: jax.lax.dynamic_update_slice_in_dim(b, o, i * CHUNK, 0),
+                           buffers, out)
+    return carry, buffers, carry[1].sum()
 
-    def body(carry, k):
-      state, alive, steps, x_max, end = carry
-      action, state = act(params, state, k)
-      recorded = record(state) if record else {}
-      state = wrapped.step(state, action)
-      # An env whose episode ended runs on, its outcome kept from its end. Freezing its whole state
-      # instead froze the batch's depth clock with it (BatchedDepthWrapper reads env 0's), and the
-      # other envs' depth images stopped refreshing once env 0's episode was over.
-      now = outcome(state)
-      end = jax.tree.map(lambda new, old: jnp.where(alive.reshape((-1,) + (1,) * (new.ndim - 1)),
-                                                    new, old), now, end)
-      carry = (state, alive & ~(state.done > 0), steps + alive,
-               jnp.where(alive, jnp.maximum(x_max, now["x"]), x_max), end)
-      return carry, (state.pipeline_state.data.qpos, recorded)
+  @jax.jit
+  def pack(carry, rows):
+    return jax.tree.map(lambda x: x[rows], carry)
 
-    init = (state, jnp.ones(episodes, bool), jnp.zeros(episodes, jnp.int32), start_x, outcome(state))
-    (state, alive, steps, x_max, end), (qpos, recorded) = jax.lax.scan(body, init,
-                                                            jax.random.split(k_act, horizon))
-    success, fell = end["success"], end["fell"]
-    distance = jnp.clip((x_max - start_x) / (goal_x - start_x), 0.0, 1.0)
-    speed = (end["x"] - start_x) / jnp.maximum(steps, 1) / env.dt
-    outcomes = dict(success=success, distance=distance, fell=fell, steps=steps, speed=speed,
-                    artifact_x=terrain.artifact_start[:, 0], artifact_end_x=terrain.artifact_end[:, 0],
-                    end_x=end["x"], start_x=start_x, end_y=end["y"],
-                    end_yaw=robot_state.yaw_of(end["quat"]))   # once, from the end's orientation
-    # The episode to show (render): the first success (argmax of all-False is 0), since a picture
-    # of a policy's result should show what it does when it works. Only its qpos leaves the jit.
-    shown = jnp.argmax(success)
-    return outcomes, shown, qpos[:, shown], terrain.heights[shown], end["info"], recorded
+  compiled, timing = {}, {"compile_seconds": 0.0, "batch_sizes": []}
 
-  def run_with(params, key):
-    outcomes, shown, qpos, heights, final_info, recorded = jax.tree.map(np.asarray, go(params, key))
-    shown = int(shown)
-    trajectory = qpos[:max(int(outcomes["steps"][shown]), 1)]
-    return Episodes(**outcomes, trajectory=trajectory, heights=heights, shown=shown,
-                    recorded=recorded if record else None), final_info
+  def advance_for(params, carry, buffers, keys, i):
+    size = int(carry[1].shape[0])
+    if size not in compiled:
+      t0 = time.time()
+      compiled[size] = advance.lower(params, carry, buffers, keys, i).compile()
+      timing["compile_seconds"] += time.time() - t0
+    return compiled[size](params, carry, buffers, keys, i)
+
+  def compile_for(params, key):
+    t0 = time.time()
+    carry, buffers, keys, _ = begin(params, key)
+    timing["compile_seconds"] += time.time() - t0
+    advance_for(params, carry, buffers, keys, 0)
+
+  def run_with(params, key, progress: Optional[Callable] = None):
+    carry, buffers, keys, fixed = begin(params, key)
+    timing["batch_sizes"] = [episodes]
+    ids = np.arange(episodes)               # the episode in each row of the batch
+    done = None                             # (steps, x_max, end) of every episode, once packed
+    for i in range(chunks):
+      carry, buffers, running = advance_for(params, carry, buffers, keys, i)
+      running = int(running)
+      if progress is not None:
+        progress(min((i + 1) * CHUNK, horizon), horizon, running)
+      if running == 0:
+        break
+      size = len(ids)
+      fits = [n for n in BATCH_LEVELS if running + shown_from <= n < size]
+      if (record is None and episodes > max(BATCH_LEVELS) and fits and 4 * running <= size
+          and i + 1 < chunks):
+        alive = np.asarray(carry[1])
+        done = _scatter(done, ids, jax.tree.map(np.asarray, carry[2:]), episodes)
+        # Rows 0..shown_from-1 hold the picture's candidates throughout; then the running ones;
+        # then ended ones as padding (their outcome is already kept).
+        rest = [r for r in np.flatnonzero(alive) if r >= shown_from]
+        pad = [r for r in range(shown_from, size) if not alive[r]]
+        rows = np.asarray(list(range(shown_from)) + rest + pad)[:min(fits)]
+        carry = pack(carry, jnp.asarray(rows))
+        ids = ids[rows]
+        timing["batch_sizes"].append(len(rows))
+    done = _scatter(done, ids, jax.tree.map(np.asarray, carry[2:]), episodes)
+    steps, x_max, end = done
+    f = jax.tree.map(np.asarray, fixed)
+    qpos, recorded = jax.tree.map(lambda b: np.asarray(b)[:horizon], buffers)
+    goal_x = f["artifact_ends"][:, 0] if env.config.get("success") == "tau_theta" else f["goal_x"]
+    success, start_x = end["success"], f["start_x"]
+    # The episode to show (render): the first success among the candidates, since a picture of a
+    # policy's result should show what it does when it works; else the one that got farthest.
+    shown = int(np.argmax(success[:shown_from]) if success[:shown_from].any()
+                else np.argmax(x_max[:shown_from]))
+    episodes_out = Episodes(
+        success=success, distance=np.clip((x_max - start_x) / (goal_x - start_x), 0.0, 1.0),
+        fell=end["fell"], steps=steps, speed=(end["x"] - start_x) / np.maximum(steps, 1) / env.dt,
+        artifact_x=f["artifact_starts"][:, 0], artifact_end_x=f["artifact_ends"][:, 0],
+        end_x=end["x"], start_x=start_x, end_y=end["y"],
+        end_yaw=np.asarray(robot_state.yaw_of(jnp.asarray(end["quat"]))),
+        trajectory=qpos[:max(int(steps[shown]), 1), shown], heights=f["heights"][shown],
+        shown=shown, recorded=recorded if record else None, max_x=x_max,
+        artifact_types=f["artifact_types"], artifact_starts=f["artifact_starts"],
+        artifact_ends=f["artifact_ends"])
+    return episodes_out, end["info"]
+
+  run_with.compile = compile_for
+  run_with.timing = timing
   return run_with
+
+
+def _scatter(done, ids, batch, episodes):
+  """`done` (full-size numpy pytree, or None) with the rows `ids` set from `batch`."""
+  if done is None:
+    done = jax.tree.map(lambda x: np.zeros((episodes,) + x.shape[1:], x.dtype), batch)
+  def put(full, part):
+    full[ids] = part
+    return full
+  return jax.tree.map(put, done, batch)

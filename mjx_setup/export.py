@@ -206,7 +206,7 @@ def export_system(setup_checkpoint, out, walk_checkpoint=None, target_checkpoint
   import jax
   import onnx
   import onnxruntime as ort
-  from mjx_setup import checkpoints, controller, setup_ppo, training
+  from mjx_setup import artifacts, checkpoints, controller, setup_ppo, training
   from mjx_setup import env as env_lib
 
   manifest = checkpoints.read_manifest(setup_checkpoint)
@@ -247,15 +247,17 @@ def export_system(setup_checkpoint, out, walk_checkpoint=None, target_checkpoint
     roles[name] = {"role": controller.ROLES[role], "index": role, "checkpoint": sources[role],
                    "files": {"npz": f"{name}/{NPZ}", "onnx": f"{name}/{ONNX}"},
                    "action_size": int(arrays["action_size"])}
+  artifact = artifacts.get(cfg["terrain"])
+  distance = env.config.detection_distance or artifact.detection_distance
   summary = {
       "roles": roles,
       "artifact": cfg["terrain"],
       "rules": {
-          "walk -> setup": f"the oracle detects the artifact within {env.config.detection_distance} m",
+          "walk -> setup": f"the oracle detects the artifact within {distance} m",
           "setup -> target": "the setup policy's switch fires: sigmoid(switch_logit) sampled per "
                              "step (the shipped evaluation), or switch_logit > 0 (its mean)",
           "target -> walk": "tau_theta (every sole sphere past the artifact, both feet in contact) "
-                            f"once the target's motion phase has reached {env.config.handback_phase}",
+                            f"once the target's motion phase has reached {artifact.handback_phase}",
           "selection": "one role acts per step; the others' outputs are discarded"},
       "action_law": {
           "actuation": env.config.actuation.to_dict(),

@@ -2,7 +2,9 @@
 
 The paper assumes an oracle terrain classifier that flags the next artifact when the robot is a
 fixed distance from it. Ours reads the terrain's metadata: the next artifact is the first one whose
-end is still ahead of the base; while the robot is on it the distance is 0.
+end is still ahead of the base; while the robot is on it the distance is 0. Each artifact's file
+gives its detection distance (artifacts/base.py: 1.5 m, two walk strides, for all five); a number
+passed to `read` overrides it for every artifact.
 """
 from __future__ import annotations
 
@@ -11,9 +13,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from mjx_setup import artifacts
 from mjx_setup import terrain as terrain_lib
 
-DETECTION_DISTANCE = 1.5   # m before the artifact's start (our choice: docs/simulation.md, "Oracle")
+DETECTION_DISTANCE = artifacts.DETECTION_DISTANCE
+# By terrain code; flat ground is never detected.
+DETECTION_BY_CODE = tuple(a.detection_distance if a.code != terrain_lib.FLAT else float("-inf")
+                          for a in artifacts.ALL)
 
 
 class OracleReading(NamedTuple):
@@ -24,7 +30,8 @@ class OracleReading(NamedTuple):
   passed: jax.Array     # (K,) bool, artifact k's end is behind the base
 
 
-def read(terrain: terrain_lib.Terrain, base_x, detection_distance: float = DETECTION_DISTANCE):
+def read(terrain: terrain_lib.Terrain, base_x, detection_distance=None):
+  """The reading at base x; `detection_distance` (m) overrides every artifact's own if given."""
   passed = terrain.artifact_end <= base_x
   ahead = ~passed & (terrain.artifact_type != terrain_lib.FLAT)
   k = terrain.artifact_type.shape[0]
@@ -32,6 +39,8 @@ def read(terrain: terrain_lib.Terrain, base_x, detection_distance: float = DETEC
   safe = jnp.minimum(index, k - 1)
   kind = jnp.where(index < k, terrain.artifact_type[safe], terrain_lib.FLAT)
   distance = jnp.where(index < k, jnp.maximum(terrain.artifact_start[safe] - base_x, 0.0), jnp.inf)
+  if detection_distance is None:
+    detection_distance = jnp.asarray(DETECTION_BY_CODE, jnp.float32)[kind]
   return OracleReading(index=index, kind=kind, distance=distance,
                        detected=distance <= detection_distance, passed=passed)
 

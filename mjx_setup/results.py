@@ -4,8 +4,11 @@ from __future__ import annotations
 import json
 import pathlib
 
-# Tidd et al., "Learning Setup Policies", single jump terrain, 100 runs (Success %, Distance %).
-PAPER_SINGLE = {"jump": {"no_setup": (1.5, 51.3), "setup": (82.2, 96.1)}}
+from mjx_setup import artifacts
+
+# Tidd et al., "Learning Setup Policies", single terrain, 100 runs (Success %, Distance %), from
+# each artifact's file where the paper gives them (the jump).
+PAPER_SINGLE = {a.name: a.paper["single"] for a in artifacts.ARTIFACTS if "single" in (a.paper or {})}
 ROW_NAMES = {"no_setup": "No Setup Policy", "setup": "Setup Policy"}
 # Start distance bins (m before the artifact's start) for the per-run breakdown. Within ~0.2 m the
 # toes are over the block, and the env's reset stands the robot on its edge, 0.5 m up; within

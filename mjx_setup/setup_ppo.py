@@ -381,7 +381,7 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: Networks, cfg, gamma: flo
     steps = steps + 1
     terminal = nxt.done > 0                                  # a fall (or the goal: end_on_goal)
     truncated = (steps >= p.episode_length) & ~terminal
-    handed_back = (role == controller.TARGET) & target_done(nxt.pipeline_state)
+    handed_back = (role == controller.TARGET) & target_done(nxt.pipeline_state, nxt.info["pair"])
     # The episode goes on under walk after the hand-back unless the extended reward stops there
     # (then nothing the setup policy did is left to score: the env restarts).
     end = terminal | truncated | (handed_back & until_handback)

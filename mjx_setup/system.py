@@ -1,4 +1,5 @@
-"""The switching system: walk policy, setup policy and target policy on one terrain, per env.
+"""The switching system: walk policy, setup policy and target policy on one terrain, per env
+(sequence.py builds the same system over several artifacts, with one pair of policies each).
 
 `env_config` builds the system's env: the walk policy's env on the target's terrain at full
 difficulty, from the paper's start distribution (0-2.2 m before the artifact, measured from the
@@ -22,6 +23,7 @@ import ml_collections
 import numpy as np
 
 from mjx_setup import actuation
+from mjx_setup import artifacts
 from mjx_setup import controller
 from mjx_setup import curriculum as curriculum_lib
 from mjx_setup import env as env_lib
@@ -58,22 +60,29 @@ def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.C
   cfg.curriculum = curriculum_lib.default_params()
   cfg.target_reference = target_cfg.env.reference.copy_and_resolve_references()
   cfg.target_reward = target_cfg.env.reward.copy_and_resolve_references()   # metrics["target_reward"]
-  # The target hands back only once its motion has run its course (jump phase 1: 1.6 s after the
-  # switch) as well as tau_theta. At the first tau_theta the robot is landing, still moving, and
-  # the walk policy fell from there in 92% of runs (docs/history.md, "Jump target").
-  cfg.handback_phase = 1.0
   if heading_hold is not None:
     cfg.heading_hold = actuation.default_heading_hold()
     cfg.heading_hold.stance, cfg.heading_hold.swing = (float(g) for g in heading_hold)
   return cfg
 
 
-def target_done(env: env_lib.BipedEnv):
-  """`done(sim) -> (B,) bool`: the target hands back to walk, tau_theta once the target's motion
-  phase has reached the config's `handback_phase` (0: the paper's tau_theta alone)."""
+def single_table(config: ml_collections.ConfigDict) -> controller.RoleTable:
+  """The role table of a single-artifact system env (walk, setup, target at entries 0, 1, 2): the
+  artifact's hand-back rule from its file, its target's own motion from `config.target_reference`."""
+  artifact = artifacts.get(config.terrain)
+  own = config.get("target_reference") is not None and config.target_reference.get("motion") != "walk"
+  return controller.RoleTable(artifacts=(artifact.name,), codes=(artifact.code,), engages=(True,),
+                              hands_back=(artifact.hands_back,),
+                              handback_phase=(artifact.handback_phase,), own_motion=(own,),
+                              entry=(0, 1, 2))
+
+
+def target_done(env: env_lib.BipedEnv, table: controller.RoleTable | None = None):
+  """`done(sim, pair) -> (B,) bool`: the acting target of artifact `pair` hands back to the walk
+  now (controller.hands_back on the env's tau_theta)."""
+  table = table or single_table(env.config)
   tau_theta = jax.vmap(env.tau_theta)
-  after = float(env.config.get("handback_phase", 0.0))
-  return lambda sim: tau_theta(sim) & (sim.phase >= after)
+  return lambda sim, pair: controller.hands_back(table, pair, tau_theta(sim), sim.phase)
 
 
 class Setup(NamedTuple):
@@ -81,8 +90,9 @@ class Setup(NamedTuple):
   policies: controller.Policies
   apply_fn: object
   distribution: object      # Brax's tanh-normal over the raw outputs (mode, sample)
-  sampled: tuple = ()       # roles (controller.DEFAULT, ...) that sample instead of the mean, or
-                            # SWITCH (the setup policy's switch bit alone)
+  sampled: tuple = ()       # role kinds (controller.DEFAULT, ...) that sample instead of the
+                            # mean, or SWITCH (the setup policy's switch bit alone)
+  table: controller.RoleTable | None = None   # None: the env's single-artifact table
 
 
 # What may sample besides the roles: the setup policy's switch bit alone, its torques the mean (a
@@ -125,61 +135,80 @@ def load(walk_checkpoint, target_checkpoint, heading_hold=None, start_x_from: st
   return Setup(policies, nets.policy_network.apply, nets.parametric_action_distribution), env
 
 
-def initial_info(episodes: int) -> dict:
-  """The per-env bookkeeping `act` keeps in state.info: role, first switch x and forward speed
-  there, back to walk."""
+def initial_info(episodes: int, slots: int = 1) -> dict:
+  """The per-env bookkeeping `act` keeps in state.info: the controller's state (role kind, pair,
+  engaged artifact), whether the acting policy follows the target's own motion, the first switch's
+  x and forward speed there, back to walk, and per artifact slot of the terrain whether a target
+  acted on it."""
   return {"role": jnp.full((episodes,), controller.DEFAULT, jnp.int32),
+          "pair": jnp.zeros((episodes,), jnp.int32),
+          "engaged": jnp.full((episodes,), -1, jnp.int32),
+          "own_motion": jnp.zeros((episodes,), bool),
           "switch_x": jnp.full((episodes,), jnp.inf, jnp.float32),
           "switch_speed": jnp.full((episodes,), jnp.nan, jnp.float32),
-          "returned": jnp.zeros((episodes,), bool)}
+          "returned": jnp.zeros((episodes,), bool),
+          "targeted": jnp.zeros((episodes, slots), bool)}
 
 
-def switch_roles(env: env_lib.BipedEnv):
-  """`switch(state, switch_logit) -> state`: the controller's role step for a batch (oracle ->
-  setup, `switch_logit` > 0 -> target, `target_done` -> default) and its bookkeeping in state.info.
+def switch_roles(env: env_lib.BipedEnv, table: controller.RoleTable | None = None):
+  """`switch(state, switch_logits) -> state`: the controller's step for a batch (controller.step
+  on the oracle, tau_theta and each artifact's setup logit, (B, artifacts) or (B,) for one) and its
+  bookkeeping in state.info.
 
-  Walk and setup share the gait (its clock runs on); a switch to or from the target starts the new
-  motion from its beginning. Training passes the setup policy's sampled switch decision as
-  `switch_logit` (+-1), evaluation its logit."""
+  Walk and setup share the gait (its clock runs on); a switch to or from a target with its own
+  motion starts the new motion from its beginning. Training passes the setup policy's sampled
+  switch decision (+-1), evaluation its logit."""
+  table = table or single_table(env.config)
   oracle = jax.vmap(env.oracle)
-  hand_back = target_done(env)
+  tau_theta = jax.vmap(env.tau_theta)
+  own_motion = jnp.asarray(table.own_motion)
 
-  def switch(state, switch_logit):
-    sim = state.pipeline_state
-    old = state.info["role"]
-    role = controller.step_roles(old, oracle(sim).detected, hand_back(sim), switch_logit)
-    motion_changed = (role == controller.TARGET) != (old == controller.TARGET)
-    sim = sim.replace(phase=jnp.where(motion_changed, 0.0, sim.phase))
-    first_target = (role == controller.TARGET) & (state.info["switch_x"] == jnp.inf)
+  def switch(state, switch_logits):
+    sim, info = state.pipeline_state, state.info
+    logits = switch_logits[:, None] if switch_logits.ndim == 1 else switch_logits
+    reading = oracle(sim)
+    old = controller.ControlState(info["role"], info["pair"], info["engaged"])
+    new = controller.step(table, old, reading.index, reading.kind, reading.detected, tau_theta(sim),
+                          sim.phase, logits)
+    own = (new.kind == controller.TARGET) & own_motion[new.pair]
+    sim = sim.replace(phase=jnp.where(own != info["own_motion"], 0.0, sim.phase))
+    is_target = new.kind == controller.TARGET
+    first_target = is_target & (info["switch_x"] == jnp.inf)
     speed = state.obs["state"][:, FORWARD_SPEED]     # what the switching policy saw
-    info = {**state.info, "role": role,
-            "switch_x": jnp.where(first_target, sim.data.qpos[:, 0], state.info["switch_x"]),
-            "switch_speed": jnp.where(first_target, speed, state.info["switch_speed"]),
-            "returned": state.info["returned"] | ((old == controller.TARGET)
-                                                  & (role == controller.DEFAULT))}
+    slots = info["targeted"].shape[1]
+    on_slot = jax.nn.one_hot(new.engaged, slots, dtype=bool)   # engaged -1: no slot
+    info = {**info, "role": new.kind, "pair": new.pair, "engaged": new.engaged, "own_motion": own,
+            "switch_x": jnp.where(first_target, sim.data.qpos[:, 0], info["switch_x"]),
+            "switch_speed": jnp.where(first_target, speed, info["switch_speed"]),
+            "returned": info["returned"] | ((old.kind == controller.TARGET)
+                                            & (new.kind == controller.DEFAULT)),
+            "targeted": info["targeted"] | (on_slot & is_target[:, None])}
     return state.replace(pipeline_state=sim, info=info)
   return switch
 
 
-def policy_act(env: env_lib.BipedEnv, apply_fn, distribution, sampled: tuple = ()):
-  """`act(policies, state, key) -> (action, state)` for evaluate.make_run: every role's network on
-  the batch, the controller's role step on the setup policy's switch logit, and each env's action
-  by masked selection (the policies are an argument: one compile serves any params). Actions are
-  the mean, except for the `sampled` roles (a sampled setup policy also samples its switch bit; SWITCH
+def policy_act(env: env_lib.BipedEnv, apply_fn, distribution, sampled: tuple = (),
+               table: controller.RoleTable | None = None):
+  """`act(policies, state, key) -> (action, state)` for evaluate.make_run: every entry's network on
+  the batch, the controller's step on each artifact's setup logit, and each env's action by masked
+  selection (the policies are an argument: one compile serves any params). Actions are the mean,
+  except for the `sampled` role kinds (a sampled setup policy also samples its switch bit; SWITCH
   samples that bit alone)."""
-  switch = switch_roles(env)
+  table = table or single_table(env.config)
+  switch = switch_roles(env, table)
+  setups = jnp.asarray(controller.setup_entries(table))
   sample_switch = controller.SETUP in sampled or SWITCH in sampled
-  sampled = tuple(r for r in sampled if r != SWITCH)   # the roles whose torques sample
+  sampled = tuple(r for r in sampled if r != SWITCH)   # the role kinds whose torques sample
 
   def step(policies, state, key):
     k_action, k_switch = jax.random.split(key)
-    outputs = controller.role_outputs(apply_fn, policies, state.obs)   # (3, B, n + 1)
-    logit = outputs[controller.SETUP, :, -1]
+    outputs = controller.role_outputs(apply_fn, policies, state.obs)   # (entries, B, n + 1)
+    logits = outputs[setups, :, -1].T                                   # (B, artifacts)
     if sample_switch:
-      logit = jnp.where(jax.random.bernoulli(k_switch, jax.nn.sigmoid(logit)), 1.0, -1.0)
-    state = switch(state, logit)
+      logits = jnp.where(jax.random.bernoulli(k_switch, jax.nn.sigmoid(logits)), 1.0, -1.0)
+    state = switch(state, logits)
     role = state.info["role"]
-    chosen = controller.select(outputs, role)[:, :-1]
+    chosen = controller.select(outputs, controller.entry_of(table, role, state.info["pair"]))[:, :-1]
     action = distribution.mode(chosen)
     if sampled:
       action = jnp.where(jnp.isin(role, jnp.asarray(sampled))[:, None],
@@ -190,31 +219,33 @@ def policy_act(env: env_lib.BipedEnv, apply_fn, distribution, sampled: tuple = (
 
 def act(env: env_lib.BipedEnv, setup: Setup):
   """`act(state, key) -> (action, state)` for evaluate.run: `policy_act` on the setup's policies."""
-  step = policy_act(env, setup.apply_fn, setup.distribution, setup.sampled)
+  step = policy_act(env, setup.apply_fn, setup.distribution, setup.sampled, setup.table)
   return lambda state, key: step(setup.policies, state, key)
 
 
 def make_rollout(env: env_lib.BipedEnv, apply_fn, distribution, episodes: int, horizon: int,
-                 sampled: tuple = (), record=None):
+                 sampled: tuple = (), record=None, table: controller.RoleTable | None = None):
   """`rollout(policies, key) -> (Episodes, per-env dict)`, compiled once for any policies: episodes
   through the switching system; the dict says where each switched to the target (base x minus the
   artifact's start; nan if never), its forward speed there (m/s, heading frame; nan if never) and
-  whether tau_theta handed back to the walk policy. `record`: see evaluate.make_run."""
-  run = evaluate.make_run(env, policy_act(env, apply_fn, distribution, sampled), episodes, horizon,
-                          initial_info(episodes), record)
+  whether tau_theta handed back to the walk policy, and per artifact slot whether a target acted
+  there. `record`: see evaluate.make_run; `table`: the roles (default: the env's single artifact)."""
+  run = evaluate.make_run(env, policy_act(env, apply_fn, distribution, sampled, table), episodes,
+                          horizon, initial_info(episodes, env.slots), record)
 
-  def rollout_with(policies, key):
-    result, final = run(policies, key)
+  def rollout_with(policies, key, progress=None):
+    result, final = run(policies, key, progress)
     switch = np.where(np.isfinite(final["switch_x"]), final["switch_x"] - result.artifact_x, np.nan)
     return result, {"switch_x": switch, "switch_speed": np.asarray(final["switch_speed"]),
-                    "returned": final["returned"]}
+                    "returned": final["returned"], "targeted": final["targeted"]}
+  rollout_with.compile, rollout_with.timing = run.compile, run.timing
   return rollout_with
 
 
 def rollout(env: env_lib.BipedEnv, setup: Setup, key, episodes: int, horizon: int, record=None):
   """`make_rollout` run once on the setup's policies."""
   return make_rollout(env, setup.apply_fn, setup.distribution, episodes, horizon,
-                      setup.sampled, record)(setup.policies, key)
+                      setup.sampled, record, setup.table)(setup.policies, key)
 
 
 def switch_summary(result: evaluate.Episodes, switches: dict) -> dict:

@@ -14,18 +14,11 @@ Layout (x is the direction of travel, the robot starts facing +x):
   * sequence: the five artifact types in a shuffled order, one per `SLOT_LENGTH` slot, each slot a
     flat run-up followed by the artifact.
 
-Artifact dimensions at difficulty d in [0, 1] (`artifact_dimensions` computes them). The paper gives
-only the jump block (0.5 m high, 0.3 m long). The others are our choice for a 1.2 m tall biped with
-0.83 m legs and 0.2 m feet, in the spirit of the guided-curriculum terrains (Tidd et al. 2020):
-hard at d = 1 but within one stride, and flat (or nearly) at d = 0 so a curriculum can start there.
-  * jump:    one block, height 0.5 d m, length 0.3 m.
-  * gaps:    two gaps, width 0.1 + 0.3 d m (0.4 m at d = 1), 0.8 to 1.2 m of floor between.
-  * hurdles: two walls 0.1 m thick, height 0.05 + 0.15 d m (0.2 m at d = 1), 1.5 m apart.
-  * stairs:  4 steps up, a 0.9 m landing, 4 steps down; rise 0.05 + 0.12 d m (0.17 m, a building
-             stair, at d = 1), tread 0.35 m.
-  * stones:  a 2.4 m long field of square stones on a grid across the width: side 0.5 - 0.2 d m,
-             gap 0.05 + 0.15 d m, tops at 0 +- 0.03 d m; the grid's y offset is random.
-Vertical faces are as sharp as the grid allows: one cell (5 cm) between the two levels.
+Each artifact's geometry at difficulty d in [0, 1] is its file in mjx_setup/artifacts/ (the
+paper gives only the jump block, 0.5 m high and 0.3 m long; the others are our choice for a 1.2 m
+tall biped with 0.83 m legs and 0.2 m feet, in the spirit of the guided-curriculum terrains, Tidd
+et al. 2020: hard at d = 1 but within one stride, and flat or nearly so at d = 0 so a curriculum can
+start there). Vertical faces are as sharp as the grid allows: one cell (5 cm) between two levels.
 """
 from __future__ import annotations
 
@@ -37,28 +30,17 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-FLAT, JUMP, GAPS, HURDLES, STAIRS, STONES = range(6)
-TERRAIN_NAMES = ("flat", "jump", "gaps", "hurdles", "stairs", "stones")
-ARTIFACT_TYPES = (JUMP, GAPS, HURDLES, STAIRS, STONES)
+from mjx_setup import artifacts as artifacts_lib
+
+FLAT = artifacts_lib.FLAT.code
+TERRAIN_NAMES = tuple(a.name for a in artifacts_lib.ALL)   # by code: flat first
+ARTIFACT_TYPES = tuple(a.code for a in artifacts_lib.ARTIFACTS)
 SEQUENCE = "sequence"
 
 ARTIFACT_X0 = 3.0   # start x of the (first) artifact
 SLOT_LENGTH = 6.0   # x distance between consecutive artifact starts in a sequence
 GOAL_MARGIN = 3.0   # "several metres past the artifact"
 START_X_RANGE = (0.0, 2.2)   # paper: start x ~ U(0, 2.2) m before the artifact
-
-# Artifact dimensions (see module docstring).
-JUMP_HEIGHT, JUMP_LENGTH = 0.5, 0.3
-GAP_WIDTH = (0.1, 0.3)          # width = a + b d
-GAP_FLOOR = (0.8, 1.2)          # floor between the two gaps, uniform
-HURDLE_HEIGHT = (0.05, 0.15)
-HURDLE_THICKNESS, HURDLE_SPACING = 0.1, 1.5
-STAIR_RISE = (0.05, 0.12)
-STAIR_TREAD, STAIR_LANDING, STAIR_STEPS = 0.35, 0.9, 4
-STONE_FIELD_LENGTH = 2.4
-STONE_SIDE = (0.5, -0.2)
-STONE_GAP = (0.05, 0.15)
-STONE_JITTER = 0.03
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,7 +83,10 @@ class GridSpec:
 
 
 SINGLE_GRID = GridSpec()
-SEQUENCE_GRID = GridSpec(length=37.0)
+# Every artifact once, one per slot, then the goal (and 2 m to spare): 37 m for the five.
+SEQUENCE_GRID = GridSpec(length=float(np.ceil(
+    ARTIFACT_X0 + (len(ARTIFACT_TYPES) - 1) * SLOT_LENGTH
+    + max(a.max_length for a in artifacts_lib.ARTIFACTS) + GOAL_MARGIN + 2.0 + 1.0)))
 # Flat walking: the goal is WALK_DISTANCE past ARTIFACT_X0 (10-12.2 m from the paper's starts). The
 # field holds a whole 20 s training episode: a walker at 0.85 m/s covers 17 m, keeping its start
 # heading (the state has no yaw; |yaw| <= 0.3) it drifts up to 5 m sideways. On the earlier
@@ -145,71 +130,17 @@ def check_difficulty(difficulty) -> None:
 
 def artifact_dimensions(kind: int, difficulty: float) -> dict:
   """The documented dimensions of an artifact type at a difficulty (for tests and docs)."""
-  d = float(difficulty)
-  return {
-      JUMP: dict(height=JUMP_HEIGHT * d, length=JUMP_LENGTH),
-      GAPS: dict(width=GAP_WIDTH[0] + GAP_WIDTH[1] * d),
-      HURDLES: dict(height=HURDLE_HEIGHT[0] + HURDLE_HEIGHT[1] * d, thickness=HURDLE_THICKNESS),
-      STAIRS: dict(rise=STAIR_RISE[0] + STAIR_RISE[1] * d, tread=STAIR_TREAD, steps=STAIR_STEPS),
-      STONES: dict(side=STONE_SIDE[0] + STONE_SIDE[1] * d, gap=STONE_GAP[0] + STONE_GAP[1] * d),
-  }[kind]
-
-
-def _box(x, lo, hi):
-  """1 where lo <= x < hi: the cells whose vertex lies on the artifact."""
-  return ((x >= lo) & (x < hi)).astype(jnp.float32)
+  return artifacts_lib.ALL[kind].dimensions(float(difficulty))
 
 
 def _profiles(key, d, x, y, grid: GridSpec):
   """Height contribution and length of every artifact type starting at x = 0.
 
-  Returns heights (5, nrow, ncol) and lengths (5,), one entry per ARTIFACT_TYPES, so a
+  Returns heights (A, nrow, ncol) and lengths (A,), one entry per ARTIFACT_TYPES, so a
   jit-compatible selection by type is a gather. Heights are relative to the flat ground (0).
   """
-  k_gap, k_stone_y, k_stone_h = jax.random.split(key, 3)
-  ones = jnp.ones((y.shape[0], 1))
-  drop = grid.z_low  # depth below the ground of a hole
-
-  jump = JUMP_HEIGHT * d * _box(x, 0.0, JUMP_LENGTH)
-
-  gap_w = GAP_WIDTH[0] + GAP_WIDTH[1] * d
-  floor = jax.random.uniform(k_gap, (), minval=GAP_FLOOR[0], maxval=GAP_FLOOR[1])
-  gaps = drop * (_box(x, 0.0, gap_w) + _box(x, gap_w + floor, 2 * gap_w + floor))
-  gaps_len = 2 * gap_w + floor
-
-  hurdle_h = HURDLE_HEIGHT[0] + HURDLE_HEIGHT[1] * d
-  hurdles = hurdle_h * (_box(x, 0.0, HURDLE_THICKNESS)
-                        + _box(x, HURDLE_SPACING, HURDLE_SPACING + HURDLE_THICKNESS))
-  hurdles_len = HURDLE_SPACING + HURDLE_THICKNESS
-
-  rise = STAIR_RISE[0] + STAIR_RISE[1] * d
-  up_len = STAIR_STEPS * STAIR_TREAD
-  top = up_len + STAIR_LANDING
-  stairs_len = top + up_len
-  step_up = jnp.clip(jnp.floor(x / STAIR_TREAD) + 1, 0, STAIR_STEPS)
-  step_down = jnp.clip(STAIR_STEPS - jnp.floor((x - top) / STAIR_TREAD), 0, STAIR_STEPS)
-  stairs = rise * jnp.where(x < top, step_up, step_down) * _box(x, 0.0, stairs_len)
-
-  side = STONE_SIDE[0] + STONE_SIDE[1] * d
-  pitch = side + STONE_GAP[0] + STONE_GAP[1] * d
-  y0 = jax.random.uniform(k_stone_y, (), maxval=pitch)
-  n_stone = int(np.ceil(STONE_FIELD_LENGTH / 0.3)) + 1
-  n_lat = int(np.ceil(grid.width / 0.3)) + 3
-  y_rel = y + grid.width / 2 - y0
-  jitter = STONE_JITTER * d * jax.random.uniform(k_stone_h, (n_lat, n_stone), minval=-1, maxval=1)
-  ix = jnp.floor(x / pitch).astype(jnp.int32)
-  iy = jnp.floor(y_rel / pitch).astype(jnp.int32) + 1
-  on_x = (x - ix * pitch) < side
-  on_y = (y_rel - (iy - 1) * pitch) < side
-  top_h = jitter[jnp.clip(iy, 0, n_lat - 1)[:, None], jnp.clip(ix, 0, n_stone - 1)[None, :]]
-  in_field = _box(x, 0.0, STONE_FIELD_LENGTH)[None, :]
-  stone_h = jnp.where(on_y[:, None] & on_x[None, :], top_h, drop)
-  stones = in_field * stone_h
-
-  heights = jnp.stack([jump * ones, gaps * ones, hurdles * ones, stairs * ones, stones])
-  lengths = jnp.stack([jnp.asarray(JUMP_LENGTH), gaps_len, hurdles_len, jnp.asarray(stairs_len),
-                       jnp.asarray(STONE_FIELD_LENGTH)])
-  return heights, lengths
+  made = [a.profile(jax.random.fold_in(key, a.code), d, x, y, grid) for a in artifacts_lib.ARTIFACTS]
+  return jnp.stack([h for h, _ in made]), jnp.stack([jnp.asarray(n, jnp.float32) for _, n in made])
 
 
 def _build(key, kinds, difficulty, grid: GridSpec) -> Terrain:
@@ -269,7 +200,7 @@ def make(key, terrain: str, difficulty, grid: GridSpec | None = None) -> Terrain
 
 
 def _check_fits(grid: GridSpec, slots: int):
-  longest = STAIR_STEPS * STAIR_TREAD * 2 + STAIR_LANDING
+  longest = max(a.max_length for a in artifacts_lib.ARTIFACTS)
   needed = ARTIFACT_X0 + (slots - 1) * SLOT_LENGTH + longest + GOAL_MARGIN + 2.0
   if grid.x_max < needed or grid.x_min > -0.5:
     raise ValueError(f"GridSpec x range [{grid.x_min}, {grid.x_max}] too short for {slots} "

@@ -93,7 +93,7 @@ def check(walk_checkpoint, target_checkpoint, key, episodes: int = 100) -> dict:
   walk_only = jax.tree.map(lambda x: jnp.stack([x[controller.DEFAULT]] * 3), setup.policies)
   walk_setup = setup._replace(policies=controller.Policies(*walk_only))
   oracle = jax.vmap(system_env.oracle)
-  near = lambda s: oracle(s.pipeline_state).distance <= system_env.config.detection_distance
+  near = lambda s: oracle(s.pipeline_state).detected
   horizon = int(np.ceil((max(system_env.config.start_x) + 1.0) / 0.3 / system_env.dt))  # >= 0.3 m/s
   walk = td_errors(system_env, system.act(system_env, walk_setup), value_fn,
                    lambda s: s.metrics["target_reward"], near, gamma, key, episodes, horizon,

@@ -10,11 +10,8 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("XLA_FLAGS",
                       "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true")
 
-import jax  # noqa: E402
+from mjx_setup import cli  # noqa: E402
 
 # One cache per user, not per clone: a fresh clone, a worktree or CI on the same machine reuses the
 # programs an earlier run compiled (the key is the program and the jax/XLA versions and flags).
-_CACHE = os.environ.get("MJX_SETUP_JAX_CACHE", str(
-    pathlib.Path(os.environ.get("XDG_CACHE_HOME", pathlib.Path.home() / ".cache")) / "mjx_setup" / "jax"))
-jax.config.update("jax_compilation_cache_dir", _CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+cli.use_compilation_cache()

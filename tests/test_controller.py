@@ -11,21 +11,65 @@ from mjx_setup import networks
 OBS_SIZE = {"state": (51,), "pixels/depth": (48, 48, 1)}
 
 
-def test_roles_switch_exactly_on_the_documented_conditions():
-  D, S, T = C.DEFAULT, C.SETUP, C.TARGET
-  #            role  detected terminated switch_logit -> expected
-  cases = [(D, False, False, 5.0, D),    # nothing detected: walk on (a switch logit is ignored)
-           (D, True, False, -1.0, S),    # detected -> setup
-           (D, True, False, 1.0, T),     # detected and the setup policy switches at once
-           (S, True, False, -0.1, S),    # setup holds while tau_phi says no
-           (S, True, False, 0.1, T),     # tau_phi -> target
-           (S, False, True, -1.0, S),    # tau_theta means nothing to the setup policy
-           (T, True, False, -5.0, T),    # target holds until tau_theta
-           (T, False, True, -5.0, D),    # tau_theta -> back to the default policy
-           (T, False, False, 5.0, T)]    # a switch logit means nothing to the target
-  role, det, term, logit, expected = (np.array(c) for c in zip(*cases))
-  got = C.step_roles(jnp.asarray(role), jnp.asarray(det), jnp.asarray(term), jnp.asarray(logit, jnp.float32))
-  np.testing.assert_array_equal(np.asarray(got), expected)
+D, S, T = C.DEFAULT, C.SETUP, C.TARGET
+JUMP_ONLY = C.RoleTable(artifacts=("jump",), codes=(1,), engages=(True,), hands_back=(True,),
+                        handback_phase=(1.0,), own_motion=(True,), entry=(0, 1, 2))
+# Jump (hands back), gaps (keeps control), stairs (no policies: the walk acts on it), hurdles.
+MANY = C.RoleTable(artifacts=("jump", "gaps", "stairs", "hurdles"), codes=(1, 2, 4, 3),
+                   engages=(True, True, False, True), hands_back=(True, False, False, False),
+                   handback_phase=(1.0, 0.0, 0.0, 0.0), own_motion=(True, False, False, False),
+                   entry=(0, 1, 2, 3, 4, 0, 0, 5, 6))
+
+
+def _step(table, cases, expected):
+  """Runs controller.step on rows (kind, pair, engaged, index, code, detected, tau_theta, phase,
+  logit of the acting pair) and returns (kind, pair, engaged) per row."""
+  kind, pair, engaged, index, code, detected, tau, phase, logit = (np.array(c) for c in zip(*cases))
+  # The row's logit is that of the pair it ends up with; every other pair's has the opposite sign,
+  # so reading another pair's setup logit would flip the outcome.
+  logits = np.repeat(-logit[:, None], len(table.artifacts), axis=1).astype(np.float32)
+  final_pair = [want[1] for want in expected]
+  logits[np.arange(len(cases)), final_pair] = logit
+  got = C.step(table, C.ControlState(jnp.asarray(kind), jnp.asarray(pair), jnp.asarray(engaged)),
+               jnp.asarray(index), jnp.asarray(code), jnp.asarray(detected), jnp.asarray(tau),
+               jnp.asarray(phase, jnp.float32), jnp.asarray(logits))
+  return [tuple(int(x) for x in row) for row in zip(*(np.asarray(g) for g in got))]
+
+
+def test_one_artifact_roles_switch_exactly_on_the_documented_conditions():
+  #  kind pair eng idx code det  tau  phase logit  -> (kind, pair, engaged)
+  cases = [((D, 0, -1, 0, 1, False, False, 0.0, 5.0), (D, 0, -1)),  # nothing detected: walk on
+           ((D, 0, -1, 0, 1, True, False, 0.0, -1.0), (S, 0, 0)),   # detected -> setup
+           ((D, 0, -1, 0, 1, True, False, 0.0, 1.0), (T, 0, 0)),    # and it switches at once
+           ((S, 0, 0, 0, 1, True, False, 0.0, -0.1), (S, 0, 0)),    # setup holds while tau_phi says no
+           ((S, 0, 0, 0, 1, True, False, 0.0, 0.1), (T, 0, 0)),     # tau_phi -> target
+           ((S, 0, 0, 0, 1, False, True, 1.0, -1.0), (S, 0, 0)),    # tau_theta means nothing to setup
+           ((T, 0, 0, 0, 1, True, False, 1.0, -5.0), (T, 0, 0)),    # target holds until tau_theta
+           ((T, 0, 0, 1, 0, False, True, 0.5, -5.0), (T, 0, 0)),    # ... and its motion has run
+           ((T, 0, 0, 1, 0, False, True, 1.0, -5.0), (D, 0, 0)),    # both -> back to the walk
+           ((T, 0, 0, 0, 1, False, False, 1.0, 5.0), (T, 0, 0))]    # a switch logit means nothing to it
+  assert _step(JUMP_ONLY, *zip(*cases)) == [want for _, want in cases]
+
+
+def test_many_artifacts_pick_their_pair_and_follow_their_hand_back_rules():
+  #  kind pair eng idx code det  tau  phase logit  -> (kind, pair, engaged)
+  cases = [((D, 0, -1, 0, 2, True, False, 0.0, -1.0), (S, 1, 0)),   # gaps detected -> setup_gaps
+           ((D, 0, -1, 2, 3, True, False, 0.0, 1.0), (T, 3, 2)),    # hurdles, and switches at once
+           ((D, 0, 0, 1, 4, True, False, 0.0, 5.0), (D, 0, 1)),     # stairs: no policies, walk on
+           ((T, 1, 0, 0, 2, True, True, 1.0, -1.0), (T, 1, 0)),     # gaps' target: no hand-back
+           ((T, 1, 0, 1, 5, False, True, 1.0, -1.0), (T, 1, 0)),    # ... it keeps control on flat
+           ((T, 1, 0, 1, 1, True, False, 0.0, -1.0), (S, 0, 1)),    # ... until the next (jump) -> setup_jump
+           ((T, 1, 0, 1, 4, True, False, 0.0, -1.0), (D, 1, 1)),    # ... or stairs -> the walk
+           ((S, 0, 1, 2, 2, True, False, 0.0, -1.0), (S, 1, 2)),    # a setup meets the next artifact
+           ((T, 0, 1, 2, 0, False, True, 1.0, -1.0), (D, 0, 1)),    # the jump's target hands back
+           ((D, 0, 1, 2, 3, True, False, 0.0, -1.0), (S, 3, 2))]    # and the walk engages the next
+  assert _step(MANY, *zip(*cases)) == [want for _, want in cases]
+  # Each role's entry in the stacked policies; the fallback's roles are the walk's.
+  assert MANY.names == ("walk", "setup_jump", "target_jump", "setup_gaps", "target_gaps",
+                        "setup_stairs", "target_stairs", "setup_hurdles", "target_hurdles")
+  kinds, pairs = jnp.array([D, S, T, S, T, S, T]), jnp.array([3, 0, 0, 1, 1, 3, 3])
+  np.testing.assert_array_equal(np.asarray(C.entry_of(MANY, kinds, pairs)), [0, 1, 2, 3, 4, 5, 6])
+  assert C.setup_entries(MANY) == (1, 3, 0, 5)
 
 
 def test_select_takes_each_envs_role():

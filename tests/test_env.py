@@ -338,7 +338,7 @@ def test_swing_flags_flip_on_touchdown_of_the_swing_foot():
 
 
 def test_height_is_measured_above_the_block(env):
-  ter = T.make_single(jax.random.PRNGKey(0), T.JUMP, 1.0)
+  ter = T.make_single(jax.random.PRNGKey(0), T.terrain_code("jump"), 1.0)
   qpos = np.zeros(env.mj_model.nq)
   qpos[[0, 2, 3]] = [T.ARTIFACT_X0 + 0.15, 0.5 + 1.0, 1.0]   # over the 0.5 m block
   vec = RS.build(jnp.asarray(qpos), jnp.zeros(env.mj_model.nv), jnp.zeros(8), jnp.zeros(8),

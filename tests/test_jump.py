@@ -6,6 +6,7 @@ import ml_collections
 import numpy as np
 import pytest
 
+from mjx_setup import artifacts
 from mjx_setup import assist
 from mjx_setup import curriculum
 from mjx_setup import jump_reference
@@ -95,12 +96,12 @@ def _terrain(types, starts, ends):
 
 
 def test_tau_theta_needs_every_foot_point_past_the_artifact_and_both_feet_down():
-  single = _terrain([terrain_lib.JUMP], [3.0], [3.3])
+  single = _terrain([artifacts.get("jump").code], [3.0], [3.3])
   feet = lambda x: jnp.asarray([x, x + 0.15, x - 0.05, x + 0.1])
   assert not bool(oracle.traversed(single, feet(2.0)))     # before the block
   assert not bool(oracle.traversed(single, feet(3.2)))     # one point still on it
   assert bool(oracle.traversed(single, feet(3.36)))        # all past its end
-  seq = _terrain([terrain_lib.JUMP, terrain_lib.GAPS], [3.0, 9.0], [3.3, 10.5])
+  seq = _terrain([artifacts.get("jump").code, artifacts.get("gaps").code], [3.0, 9.0], [3.3, 10.5])
   assert bool(oracle.traversed(seq, feet(5.0)))            # past the first, before the second
   assert not bool(oracle.traversed(seq, feet(9.5)))        # on the second
   assert bool(oracle.traversed(seq, feet(10.6)))

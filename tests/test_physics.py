@@ -30,7 +30,7 @@ FALL_EARLY_TOL, FALL_TOL, EXACT_TOL, STAND_TOL = 2e-3, 4e-2, 1e-4, 3e-3
 @pytest.fixture(scope="module")
 def setup():
   model = robot.load_model(G)
-  ter = T.make_single(jax.random.PRNGKey(0), T.JUMP, 1.0)
+  ter = T.make_single(jax.random.PRNGKey(0), T.terrain_code("jump"), 1.0)
   robot.set_heights(model, np.asarray(ter.heights), G)
   return model, mjx.put_model(model), robot.indices(model), jax.jit(mjx.step)
 

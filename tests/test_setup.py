@@ -55,9 +55,7 @@ def test_setup_policy_starts_as_the_walk_policy_and_does_not_switch(walk_params)
   np.testing.assert_array_equal(np.asarray(dist.mode(setup_out[:, :-1])), np.asarray(dist.mode(walk_out)))
   # Deterministically it never switches; sampled, it switches with init_switch_prob per step.
   np.testing.assert_allclose(np.asarray(jax.nn.sigmoid(setup_out[:, -1])), cfg.init_switch_prob, rtol=1e-4)
-  assert np.all(np.asarray(controller.step_roles(jnp.full(32, controller.SETUP), jnp.ones(32, bool),
-                                                 jnp.zeros(32, bool), setup_out[:, -1]))
-                == controller.SETUP)
+  assert np.all(np.asarray(setup_out[:, -1]) < 0.0)   # its mean: tau_phi never fires
   cfg.init = "random"   # --no-init: other actions, the same switch output
   _, fresh, _ = setup_ppo.initial_params(cfg, nets, walk, jax.random.PRNGKey(2))
   fresh_out = nets.setup.policy_network.apply(normalizer, fresh, obs)

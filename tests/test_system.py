@@ -78,12 +78,13 @@ def test_no_setup_hands_to_the_target_exactly_at_detection(no_setup_system):
 def test_the_acting_role_picks_the_expert_motion(no_setup_system):
   env = no_setup_system[0]
   phase = jnp.asarray(0.3)
-  walk_joints = env._expert(phase, controller.DEFAULT)[0]
-  jump_joints = env._expert(phase, controller.TARGET)[0]
-  setup_joints = env._expert(phase, controller.SETUP)[0]
+  walk_joints = env._expert(phase, jnp.asarray(False))[0]    # walk and setup: the gait
+  jump_joints = env._expert(phase, jnp.asarray(True))[0]     # a target with its own motion
   np.testing.assert_allclose(np.asarray(walk_joints),
                              np.asarray(reference.joint_targets(phase, env.config.reference)))
-  np.testing.assert_allclose(np.asarray(setup_joints), np.asarray(walk_joints))
+  # The system marks which envs follow the target's motion: the target role of the jump's pair.
+  table = system.single_table(env.config)
+  assert table.own_motion == (True,) and table.hands_back == (True,)
   from mjx_setup import jump_reference
   np.testing.assert_allclose(np.asarray(jump_joints),
                              np.asarray(jump_reference.joint_targets(phase, env.config.target_reference)))
@@ -110,12 +111,16 @@ def test_target_hands_back_at_tau_theta_only_once_its_motion_has_run(no_setup_sy
     landed: jax.Array
     phase: jax.Array
   env = no_setup_system[0]
-  assert env.config.handback_phase == 1.0
+  table = system.single_table(env.config)
+  assert table.handback_phase == (1.0,)   # the jump's artifact file
   fake = types.SimpleNamespace(tau_theta=lambda sim: sim.landed, config=env.config)
   sims = Sim(landed=jnp.array([True, True, False, True]), phase=jnp.array([0.5, 1.0, 1.0, 0.999]))
-  np.testing.assert_array_equal(system.target_done(fake)(sims), [False, True, False, False])
-  fake.config = {}   # no handback_phase: the paper's tau_theta alone
-  np.testing.assert_array_equal(system.target_done(fake)(sims), [True, True, False, True])
+  pair = jnp.zeros(4, jnp.int32)
+  np.testing.assert_array_equal(system.target_done(fake, table)(sims, pair), [False, True, False, False])
+  at_once = table._replace(handback_phase=(0.0,))   # the paper's tau_theta alone
+  np.testing.assert_array_equal(system.target_done(fake, at_once)(sims, pair), [True, True, False, True])
+  keeps = table._replace(hands_back=(False,))       # a target that keeps control
+  np.testing.assert_array_equal(system.target_done(fake, keeps)(sims, pair), [False] * 4)
 
 
 def test_td_error_bootstraps_on_every_step_but_a_fall():

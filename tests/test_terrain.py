@@ -4,10 +4,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_setup import oracle
+from mjx_setup import artifacts, oracle
+from mjx_setup.artifacts import gaps, hurdles, stairs, stones
 from mjx_setup import terrain as T
 
 G = T.SINGLE_GRID
+JUMP, GAPS, HURDLES, STAIRS, STONES = (artifacts.get(n).code for n in artifacts.NAMES)
 
 
 def _make(kind, d, seed=0):
@@ -28,9 +30,9 @@ def _runs(mask):
 
 @pytest.mark.parametrize("d", [0.3, 1.0])
 def test_jump_block(d):
-  ter = _make(T.JUMP, d)
+  ter = _make(JUMP, d)
   h = _profile(ter)
-  dims = T.artifact_dimensions(T.JUMP, d)
+  dims = T.artifact_dimensions(JUMP, d)
   assert h.max() == pytest.approx(dims["height"], abs=1e-6)
   (start, stop), = _runs(h > 1e-6)
   assert (stop - start) * G.cell == pytest.approx(dims["length"], abs=G.cell + 1e-6)
@@ -43,61 +45,61 @@ def test_jump_block(d):
 
 
 def test_full_difficulty_block_is_paper_size():
-  h = _profile(_make(T.JUMP, 1.0))
+  h = _profile(_make(JUMP, 1.0))
   assert h.max() == pytest.approx(0.5) and (h > 0).sum() * G.cell == pytest.approx(0.3, abs=0.051)
 
 
 def test_gaps():
   d = 0.8
-  ter = _make(T.GAPS, d)
+  ter = _make(GAPS, d)
   h = _profile(ter)
   runs = _runs(h < -0.5)
   assert len(runs) == 2
-  width = T.artifact_dimensions(T.GAPS, d)["width"]
+  width = T.artifact_dimensions(GAPS, d)["width"]
   for a, b in runs:
     assert (b - a) * G.cell == pytest.approx(width, abs=G.cell + 1e-6)
     assert h[a] == G.z_low
   floor = (runs[1][0] - runs[0][1]) * G.cell
-  assert T.GAP_FLOOR[0] - G.cell <= floor <= T.GAP_FLOOR[1] + G.cell
+  assert gaps.FLOOR[0] - G.cell <= floor <= gaps.FLOOR[1] + G.cell
 
 
 def test_hurdles():
   d = 0.5
-  h = _profile(_make(T.HURDLES, d))
+  h = _profile(_make(HURDLES, d))
   runs = _runs(h > 1e-6)
-  dims = T.artifact_dimensions(T.HURDLES, d)
+  dims = T.artifact_dimensions(HURDLES, d)
   assert len(runs) == 2
   assert h.max() == pytest.approx(dims["height"])
   for a, b in runs:
     assert (b - a) * G.cell == pytest.approx(dims["thickness"], abs=G.cell + 1e-6)
-  assert (runs[1][0] - runs[0][0]) * G.cell == pytest.approx(T.HURDLE_SPACING, abs=G.cell + 1e-6)
+  assert (runs[1][0] - runs[0][0]) * G.cell == pytest.approx(hurdles.SPACING, abs=G.cell + 1e-6)
 
 
 def test_stairs_rises():
   d = 1.0
-  h = _profile(_make(T.STAIRS, d))
-  rise = T.artifact_dimensions(T.STAIRS, d)["rise"]
+  h = _profile(_make(STAIRS, d))
+  rise = T.artifact_dimensions(STAIRS, d)["rise"]
   levels = np.unique(np.round(h, 6))
-  assert np.allclose(levels, rise * np.arange(T.STAIR_STEPS + 1), atol=1e-5)
+  assert np.allclose(levels, rise * np.arange(stairs.STEPS + 1), atol=1e-5)
   jumps = np.diff(h)
   up = jumps[jumps > 1e-6]
   down = jumps[jumps < -1e-6]
-  assert len(up) == T.STAIR_STEPS and len(down) == T.STAIR_STEPS
+  assert len(up) == stairs.STEPS and len(down) == stairs.STEPS
   assert np.allclose(up, rise, atol=1e-5) and np.allclose(down, -rise, atol=1e-5)
   # Treads: each intermediate level is one tread long.
-  for k in range(1, T.STAIR_STEPS):
-    assert (np.isclose(h, k * rise)).sum() * G.cell == pytest.approx(2 * T.STAIR_TREAD, abs=2 * G.cell)
+  for k in range(1, stairs.STEPS):
+    assert (np.isclose(h, k * rise)).sum() * G.cell == pytest.approx(2 * stairs.TREAD, abs=2 * G.cell)
 
 
 def test_stepping_stones():
   d = 1.0
-  ter = _make(T.STONES, d)
-  dims = T.artifact_dimensions(T.STONES, d)
+  ter = _make(STONES, d)
+  dims = T.artifact_dimensions(STONES, d)
   heights = np.asarray(ter.heights)
-  field = (G.xs() >= T.ARTIFACT_X0) & (G.xs() < T.ARTIFACT_X0 + T.STONE_FIELD_LENGTH)
+  field = (G.xs() >= T.ARTIFACT_X0) & (G.xs() < T.ARTIFACT_X0 + stones.FIELD_LENGTH)
   block = heights[:, field]
   stone = block > G.z_low / 2
-  assert np.abs(block[stone]).max() <= T.STONE_JITTER * d + 1e-6
+  assert np.abs(block[stone]).max() <= stones.JITTER * d + 1e-6
   # Stones along a row through stone centres: runs of the documented side and gap.
   row = np.argmax(stone.sum(axis=1))
   runs = _runs(stone[row])
@@ -129,7 +131,7 @@ def test_sequence_has_each_artifact_once():
 
 def test_per_env_terrains_under_vmap():
   keys = jax.random.split(jax.random.PRNGKey(0), 3)
-  kinds = jnp.array([T.JUMP, T.GAPS, T.FLAT])
+  kinds = jnp.array([JUMP, GAPS, T.FLAT])
   ters = jax.jit(jax.vmap(lambda k, c, d: T.make_single(k, c, d)))(keys, kinds, jnp.array([1.0, 0.5, 0.0]))
   assert ters.heights.shape == (3, G.nrow, G.ncol)
   assert float(ters.heights[0].max()) == pytest.approx(0.5)
@@ -138,15 +140,15 @@ def test_per_env_terrains_under_vmap():
 
 
 def test_hfield_data_normalised():
-  data = T.to_hfield_data(_make(T.GAPS, 1.0).heights, G)
+  data = T.to_hfield_data(_make(GAPS, 1.0).heights, G)
   assert data.shape == (G.nrow * G.ncol,)
   assert float(data.min()) >= 0.0 and float(data.max()) <= 1.0
 
 
 def test_oracle():
-  ter = T.make_single(jax.random.PRNGKey(0), T.JUMP, 1.0)
+  ter = T.make_single(jax.random.PRNGKey(0), JUMP, 1.0)
   far = oracle.read(ter, T.ARTIFACT_X0 - 2.0)
-  assert int(far.kind) == T.JUMP and float(far.distance) == pytest.approx(2.0)
+  assert int(far.kind) == JUMP and float(far.distance) == pytest.approx(2.0)
   assert not bool(far.detected)
   near = oracle.read(ter, T.ARTIFACT_X0 - oracle.DETECTION_DISTANCE + 0.01)
   assert bool(near.detected)
@@ -162,7 +164,7 @@ def test_oracle():
 @pytest.mark.parametrize("bad", [-0.1, 1.5, float("nan")])
 def test_bad_difficulty(bad):
   with pytest.raises(ValueError, match="difficulty"):
-    T.make_single(jax.random.PRNGKey(0), T.JUMP, bad)
+    T.make_single(jax.random.PRNGKey(0), JUMP, bad)
   with pytest.raises(ValueError, match="difficulty"):
     T.make_sequence(jax.random.PRNGKey(0), bad)
 

@@ -118,10 +118,11 @@ def test_eval_runs_the_checkpoint_in_one_batch(run):
   assert summary["episodes"] == 6 and 0.0 <= summary["distance"] <= 100.0
   assert episodes.steps.max() <= 30
   assert sum(episodes.failed_where().values()) == pytest.approx(100.0 - summary["success"], abs=0.2)
-  # The rendered episode is the first success (else episode 0), and its trajectory is that
-  # episode's: it starts where that episode's reset put the robot.
+  # The rendered episode is the first success (else the one that got farthest), and its trajectory
+  # is that episode's: it starts where that episode's reset put the robot.
   shown = episodes.shown
-  assert shown == (int(np.argmax(episodes.success)) if episodes.success.any() else 0)
+  assert shown == (int(np.argmax(episodes.success)) if episodes.success.any()
+                   else int(np.argmax(episodes.max_x)))
   assert len(episodes.trajectory) == max(int(episodes.steps[shown]), 1)
   starts = jax.jit(jax.vmap(env.reset))(evaluate.start_keys(jax.random.PRNGKey(0), 6))
   assert abs(episodes.trajectory[0, 0] - float(starts.pipeline_state.start_x[shown])) < 0.05

@@ -1,0 +1,89 @@
+"""The sequence evaluation's speed, side by side in one run (a benchmark, not a test).
+
+  * row: one row of `eval.py sequence` (with setup policies, the shipped defaults) over --episodes
+    runs: compile and run seconds, against the goal of 300 s per 1000-run row on 2 cores;
+  * packing: the same row over --compare-episodes runs twice, packing the running episodes into
+    smaller batches as they end (evaluate.make_run, the default) and as one batch throughout,
+    with the mean of every role (packing then changes no outcome: the bench checks it).
+The last stdout line is a JSON object with the seconds and the ratios.
+
+  python bench/sequence_eval.py [--episodes 1000] [--compare-episodes 400] [--without jump]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jax
+import numpy as np
+
+from mjx_setup import artifacts
+from mjx_setup import cli
+from mjx_setup import evaluate
+from mjx_setup import sequence
+from mjx_setup import system
+
+GOAL_S = 300.0   # per 1000-run row
+
+
+def parse_args(argv=None):
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("--episodes", type=int, default=1000, help="runs in the timed row")
+  p.add_argument("--compare-episodes", type=int, default=400,
+                 help="runs in the packed vs one-batch comparison (0: skip it; packing needs > 256)")
+  p.add_argument("--without", default="", help="comma-separated artifacts to leave out")
+  p.add_argument("--seed", type=int, default=123)
+  return p.parse_args(argv)
+
+
+def timed_row(setup, env, episodes: int, key, levels=None):
+  """(Episodes, switches, compile s, run s, batch sizes) of one row."""
+  saved = evaluate.BATCH_LEVELS
+  try:
+    if levels is not None:
+      evaluate.BATCH_LEVELS = levels
+    rollout = system.make_rollout(env, setup.apply_fn, setup.distribution, episodes,
+                                  sequence.horizon_for(env), setup.sampled, table=setup.table)
+    rollout.compile(setup.policies, key)
+    before = rollout.timing["compile_seconds"]
+    t0 = time.time()
+    episodes_out, switches = rollout(setup.policies, key)
+    compile_s = rollout.timing["compile_seconds"]
+    run_s = time.time() - t0 - (compile_s - before)
+    return episodes_out, switches, compile_s, run_s, list(rollout.timing["batch_sizes"])
+  finally:
+    evaluate.BATCH_LEVELS = saved
+
+
+def main(argv=None):
+  args = parse_args(argv)
+  cli.use_compilation_cache()
+  names = tuple(n for n in artifacts.NAMES if n not in args.without.split(","))
+  setup, env, serving = sequence.load(names, with_setup=True)
+  key = jax.random.PRNGKey(args.seed)
+  episodes, switches, compile_s, run_s, sizes = timed_row(setup, env, args.episodes, key)
+  summary = sequence.summarise(episodes, switches, serving, env.grid)
+  print(f"row, {args.episodes} runs: {compile_s:.0f} s compile, {run_s:.0f} s run (batches {sizes}); "
+        f"success {summary['success']:.1f}%")
+  out = {"episodes": args.episodes, "artifacts": list(names), "compile_s": round(compile_s, 1),
+         "run_s": round(run_s, 1), "batch_sizes": sizes,
+         "run_s_per_1000_runs": round(run_s * 1000 / args.episodes, 1), "goal_s_per_1000_runs": GOAL_S,
+         "goal_ratio": round(GOAL_S / (run_s * 1000 / args.episodes), 3)}
+  if args.compare_episodes:
+    mean = setup._replace(sampled=())
+    packed = timed_row(mean, env, args.compare_episodes, key)
+    whole = timed_row(mean, env, args.compare_episodes, key, levels=(10 ** 9,))
+    same = all(np.array_equal(getattr(packed[0], f), getattr(whole[0], f))
+               for f in ("success", "steps", "end_x", "max_x"))
+    print(f"{args.compare_episodes} runs, mean actions: packed {packed[3]:.0f} s (batches {packed[4]}) "
+          f"vs one batch {whole[3]:.0f} s; the same outcomes: {same}")
+    out.update(compare_episodes=args.compare_episodes, packed_run_s=round(packed[3], 1),
+               one_batch_run_s=round(whole[3], 1), packing_speedup=round(whole[3] / packed[3], 2),
+               same_outcomes=same)
+  print(json.dumps(out))
+  return 0
+
+
+if __name__ == "__main__":
+  raise SystemExit(main())

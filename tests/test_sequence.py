@@ -1,0 +1,117 @@
+"""The sequence evaluation on the shipped policies: who serves each artifact, one short jitted row,
+its bookkeeping, and bad input."""
+import jax
+import numpy as np
+import pytest
+
+from mjx_setup import artifacts
+from mjx_setup import evaluate
+from mjx_setup import sequence
+from mjx_setup import system
+from mjx_setup import terrain as T
+
+# 20 runs: the walk falls at its first artifact without policies after ~4.5 s; at the 300th step
+# 5 runs are left, and a level of 14 packs them (with the 8 picture candidates) for the last second.
+EPISODES, HORIZON, LEVEL = 20, 360, 14
+
+
+@pytest.fixture(scope="module")
+def with_setup_row():
+  setup, env, serving = sequence.load(artifacts.NAMES, with_setup=True)
+  setup = setup._replace(sampled=())   # the mean of every role: packing then changes nothing
+  rollout = lambda: system.make_rollout(env, setup.apply_fn, setup.distribution, EPISODES, HORIZON,
+                                        setup.sampled, table=setup.table)
+  levels = evaluate.BATCH_LEVELS
+  try:
+    evaluate.BATCH_LEVELS = (LEVEL,)
+    packed = rollout()
+    first = packed(setup.policies, jax.random.PRNGKey(5))
+    evaluate.BATCH_LEVELS = (10 ** 6,)   # no level below the batch: one batch throughout
+    whole = rollout()(setup.policies, jax.random.PRNGKey(5))
+  finally:
+    evaluate.BATCH_LEVELS = levels
+  return setup, env, serving, first, whole, packed
+
+
+def test_each_artifact_is_served_by_its_own_policies_or_named_as_a_fallback(with_setup_row):
+  setup, env, serving = with_setup_row[:3]
+  table = setup.table
+  assert table.artifacts == artifacts.NAMES and env.slots == len(artifacts.NAMES)
+  for pair, name in enumerate(table.artifacts):
+    has = serving[name].target is not None
+    assert table.engages[pair] == has
+    assert table.hands_back[pair] == artifacts.get(name).hands_back
+    # A fallback's roles are the walk's entry; an artifact with policies has two entries of its own.
+    entries = table.entry[1 + 2 * pair: 3 + 2 * pair]
+    assert (entries == (0, 0)) == (not has)
+    assert serving[name].label() == ("setup -> target" if serving[name].setup else
+                                     "target (no setup policy)" if has else "walk (no policy of its own)")
+  assert serving["jump"].setup and serving["jump"].target.endswith("target_jump/frozen")
+  stacked = jax.tree.leaves(setup.policies.params)[0].shape[0]
+  assert stacked == 1 + 2 * sum(table.engages)
+  # Without setup policies the same targets act, each straight from detection.
+  _, _, plain = sequence.load(artifacts.NAMES, with_setup=False)
+  assert {n: s.target for n, s in plain.items()} == {n: s.target for n, s in serving.items()}
+  assert all(s.setup is None for s in plain.values())
+
+
+def test_packing_the_running_episodes_changes_no_outcome(with_setup_row):
+  _, _, _, (packed, packed_switches), (whole, whole_switches), rollout = with_setup_row
+  assert rollout.timing["compile_seconds"] > 0.0
+  for field in ("success", "fell", "steps", "end_x", "end_y", "max_x", "distance"):
+    np.testing.assert_array_equal(getattr(packed, field), getattr(whole, field), err_msg=field)
+  np.testing.assert_array_equal(packed_switches["targeted"], whole_switches["targeted"])
+  np.testing.assert_array_equal(packed.trajectory, whole.trajectory)
+  assert rollout.timing["batch_sizes"] == [EPISODES, LEVEL]   # it did pack, once
+
+
+def test_a_row_counts_every_run_once(with_setup_row):
+  setup, env, serving, (episodes, switches) = with_setup_row[:4]
+  result = sequence.summarise(episodes, switches, serving, env.grid)
+  failed = EPISODES - int(episodes.success.sum())
+  assert sum(result["failures"].values()) == failed
+  # Each run's terrain holds the five artifacts once, shuffled, and it starts before the first.
+  assert episodes.artifact_types.shape == (EPISODES, 5)
+  assert np.all(np.sort(episodes.artifact_types, axis=1) == np.sort(T.ARTIFACT_TYPES))
+  np.testing.assert_allclose(episodes.artifact_starts[:, 0] - episodes.start_x, sequence.START_BEFORE,
+                             atol=1e-5)
+  # A target acts only on an artifact with policies, and only on one a run reached.
+  for name, roles in result["roles"].items():
+    assert 0 <= roles["target_acted"] <= roles["reached"] <= EPISODES
+    if serving[name].target is None:
+      assert roles["target_acted"] == 0
+  assert episodes.steps.max() <= HORIZON
+
+
+def test_zones_reach_from_detection_to_past_the_end_and_do_not_overlap():
+  starts = np.array([[3.0, 9.0, 15.0]])
+  ends = np.array([[6.7, 9.3, 17.0]])
+  ep = type("E", (), dict(artifact_types=np.array([[4, 1, 2]]), artifact_starts=starts,
+                          artifact_ends=ends))
+  lo, hi = sequence.zones(ep)
+  np.testing.assert_allclose(lo, starts - artifacts.DETECTION_DISTANCE)
+  np.testing.assert_allclose(hi, [[7.5, 10.3, 18.0]])   # the stairs' zone stops at the jump's
+
+
+def test_the_paper_tables_are_matched_by_artifact_set():
+  assert sequence.key_set(artifacts.NAMES) == "all"
+  assert sequence.key_set([n for n in artifacts.NAMES if n != "jump"]) == "without_jump"
+  assert sequence.paper_failures(artifacts.NAMES)["without_setup"]["jump"] == 782
+  assert sequence.paper_failures(["gaps", "hurdles", "stairs", "stones"])["with_setup"]["stones"] == 90
+
+
+def test_bad_sequence_input_is_one_line_naming_it(capsys):
+  import eval as eval_cli
+  from mjx_setup import cli
+  with pytest.raises(ValueError, match="unknown artifact 'tau'"):
+    sequence.check_names(["jump", "tau"])
+  with pytest.raises(ValueError, match="distinct artifacts"):
+    sequence.check_names(["jump", "jump"])
+  assert cli.run(lambda: eval_cli.main(["sequence", "--without", "ramps"])) == 2
+  assert "unknown artifact 'ramps' in --without" in capsys.readouterr().err
+  assert cli.run(lambda: eval_cli.main(["single", "--without", "jump"])) == 2
+  assert "--without goes with sequence" in capsys.readouterr().err
+  assert cli.run(lambda: eval_cli.main(["sequence", "--episodes", "0"])) == 2
+  assert "--episodes must be >= 1, got 0" in capsys.readouterr().err
+  with pytest.raises(ValueError, match="unknown artifact 'ramps' in config.sequence_artifacts"):
+    sequence.env_lib.make(terrain="sequence", sequence_artifacts=("jump", "ramps"))
