@@ -23,8 +23,9 @@ single: the paper's single-terrain table, "No Setup Policy" and "Setup Policy" (
 checkpoint, between the walk and target policies its run used, or --walk-checkpoint and
 --target-checkpoint), on the same starts from the paper's start distribution, one jitted batch each;
 each run records its start, whether, where and how fast it switched, whether the target handed
-back to walk, and where it ended (y, heading). The setup policy's switch is sampled there, its
-torques the mean, unless --sampled-roles says otherwise. --heading-hold STANCE SWING steers the walk
+back to walk, and where it ended (y, heading); --backend c runs both rows in native MuJoCo C.
+The setup policy's switch is sampled there, its torques the mean, unless --sampled-roles says
+otherwise. --heading-hold STANCE SWING steers the walk
 policy back toward the course heading once the target has handed back to it (not in the paper;
 docs/training.md, "Heading hold"); --start-x-from feet measures the start distance from the feet instead of
 the base (docs/training.md, "Start distance"). Writes single_<terrain>.md/.json/.png to --out.
@@ -123,9 +124,9 @@ def parse_args(argv=None):
                  help="single, with --save-states: keep only each run's switch state (the target's "
                       "first) and the K steps before it, instead of every Nth setup-policy step")
   p.add_argument("--backend", choices=("mjx", "c"), default="mjx",
-                 help="walk: mjx (one jitted batch, default) or c: the same starts one after another "
-                      "in native MuJoCo C (mj_step, mj_multiRay depth) with the policy exported to "
-                      "NumPy; the same JSON keys")
+                 help="walk, single: mjx (one jitted batch, default) or c: the same starts in native "
+                      "MuJoCo C (mj_step, mj_multiRay depth, over both cores) with every role "
+                      "exported to NumPy; the same JSON keys")
   p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
   return p.parse_args(argv)
 
@@ -154,8 +155,8 @@ def main(argv=None):
   if args.kind in ("target", "single", "export") and args.terrain not in training.TARGET_TERRAINS:
     raise ValueError(f"unknown terrain {args.terrain!r} for {args.kind} (one of: "
                      f"{', '.join(training.TARGET_TERRAINS)})")
-  if args.backend == "c" and args.kind != "walk":
-    raise ValueError(f"--backend c is built for walk, not yet for {args.kind}")
+  if args.backend == "c" and args.kind not in ("walk", "single"):
+    raise ValueError(f"--backend c is built for walk and single, not yet for {args.kind}")
   if args.kind == "single":
     return single(args)
   if args.kind == "export":
@@ -189,7 +190,8 @@ def main(argv=None):
       raise ValueError("--backend c runs the mean actions, unassisted, with no pictures")
     from mjx_setup import export, replay
     episodes = replay.replay(env, export.NumpyPolicy.from_checkpoint(checkpoint),
-                             jax.random.PRNGKey(args.seed), args.episodes, horizon)
+                             jax.random.PRNGKey(args.seed), args.episodes, horizon,
+                             replay.WORKERS)[0]
   else:
     episodes = evaluate.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon,
                                 assist)
@@ -368,11 +370,22 @@ def single(args):
   # Both rows alike: the same heading hold and the same starts.
   hold = tuple(args.heading_hold or cfg.get("heading_hold", (0.0, 0.0)))
   start_x_from = args.start_x_from or cfg.get("start_x_from", "base")
+  if args.backend == "c" and (args.save_states or args.gif or args.strip
+                              or set(sampled) - {system.SWITCH}):
+    raise ValueError("--backend c runs the mean torques (the switch sampled or not), with no "
+                     "pictures or saved states")
   for row, (setup, env) in (("no_setup", system.load(walk, target, hold, start_x_from)),
                             ("setup", setup_ppo.load(walk, target, checkpoint, hold, start_x_from))):
     setup = setup._replace(sampled=sampled)
     record = start_states.recorder(env.grid) if args.save_states and row == "setup" else None
-    episodes[row], switches = system.rollout(env, setup, key, args.episodes, horizon, record)
+    if args.backend == "c":
+      from mjx_setup import replay, training
+      roles = replay.system_roles(setup, int(training.checkpoint_config(walk).ppo.depth_pool),
+                                  system.single_table(env.config), bool(sampled))
+      episodes[row], switches = replay.replay(env, roles, key, args.episodes, horizon,
+                                              replay.WORKERS, args.seed)
+    else:
+      episodes[row], switches = system.rollout(env, setup, key, args.episodes, horizon, record)
     rows[row] = system.switch_summary(episodes[row], switches)
     # Per run: where it started (m before the artifact), success, distance, where it switched (x
     # from the artifact's start, m; None: never) and how fast it walked there (m/s), and where it
@@ -393,7 +406,7 @@ def single(args):
               "terrain": args.terrain, "seed": args.seed, "horizon": horizon,
               "sampled_roles": [system.SAMPLED_NAMES[r] for r in sampled],
               "heading_hold": actuation.heading_hold_of(env.config).to_dict(),
-              "start_x_from": env.config.start_x_from, "engine": engine()}
+              "start_x_from": env.config.start_x_from, "engine": engine(), "backend": args.backend}
   written = results.write_single(args.out or pathlib.Path("runs") / "eval", args.terrain, rows,
                                  runs, settings)
   print(written["md"].read_text(), end="")
@@ -411,7 +424,8 @@ def single(args):
     other_target = paths.locate(target).resolve() != paths.locate(cfg["target_checkpoint"]).resolve()
     checkpoints.record(checkpoint, f"evaluation_single_{start_x_from}_start"
                        + ("_heading_hold" if held else "")
-                       + (f"_target_{pathlib.Path(target).name}" if other_target else ""), report)
+                       + (f"_target_{pathlib.Path(target).name}" if other_target else "")
+                       + ("_native_c" if args.backend == "c" else ""), report)
   if args.json:
     import json
     print(json.dumps(report))

@@ -155,3 +155,27 @@ def test_sampling_the_switch_alone_keeps_every_roles_mean_torques(no_setup_syste
   assert system.role_indices(["walk", "switch"]) == (controller.DEFAULT, system.SWITCH)
   with pytest.raises(ValueError, match="unknown role 'tau'"):
     system.role_indices(["tau"])
+
+
+def test_native_c_replay_runs_the_roles_and_hands_over_at_detection(no_setup_system):
+  from mjx_setup import replay
+  env, result, info, starts, setup = no_setup_system
+  roles = replay.system_roles(setup, 4, system.single_table(env.config), sample_switch=False)
+  # The exported entries give the JAX outputs (the roles' NumPy forward, as in C).
+  obs = jax.tree.map(lambda x: x[:3], starts.obs)
+  want = controller.role_outputs(setup.apply_fn, setup.policies, obs)
+  for entry, policy in enumerate(roles.policies):
+    np.testing.assert_allclose(policy._outputs(obs["state"], obs["pixels/depth"]), want[entry],
+                               atol=1e-4)
+  episodes, switches = replay.replay(env, roles, jax.random.PRNGKey(0), episodes=8, horizon=30)
+  sim = starts.pipeline_state
+  before = np.asarray(sim.terrain.artifact_start[:, 0] - sim.data.qpos[:, 0])
+  near = before <= oracle.DETECTION_DISTANCE
+  # In C as in MJX: a start within the detection distance hands to the target on the first step,
+  # where it stands; a later switch happens within the detection distance or never.
+  np.testing.assert_allclose(switches["switch_x"][near], -before[near], atol=1e-5)
+  far = switches["switch_x"][~near]
+  assert np.all(np.isnan(far) | (far >= -oracle.DETECTION_DISTANCE - 1e-3))
+  np.testing.assert_array_equal(switches["targeted"][:, 0], np.isfinite(switches["switch_x"]))
+  np.testing.assert_array_equal(episodes.start_x, result.start_x)
+  assert episodes.steps.max() <= 30 and episodes.trajectory.shape[1] == env.mj_model.nq

@@ -267,8 +267,9 @@ def test_full_assistance_carries_the_expert_motion_the_open_loop_one_falls(zero_
 def test_native_c_replay_falls_where_mjx_falls(flat_env, zero_torque_rollout):
   from mjx_setup import replay
   _, mjx_fall = zero_torque_rollout(0.0)
-  result = replay.replay(flat_env, lambda state, depth: np.zeros((1, 12)), jax.random.PRNGKey(0),
-                         episodes=4, horizon=240)
+  result, switches = replay.replay(flat_env, lambda state, depth: np.zeros((1, 12)),
+                                   jax.random.PRNGKey(0), episodes=4, horizon=240)
+  assert switches == {}   # a lone policy: no roles
   assert result.fell.all() and not result.success.any()
   # Same PD law, phase clock and starts in C. A fall is chaotic, and once the feet chatter the two
   # engines part (their 3-iteration Newton solves differ, and C makes one contact per sole sphere
