@@ -389,16 +389,16 @@ def single(args):
     rows[row] = system.switch_summary(episodes[row], switches)
     # Per run: where it started (m before the artifact), success, distance, where it switched (x
     # from the artifact's start, m; None: never) and how fast it walked there (m/s), and where it
-    # ended (y, m; heading, rad).
+    # ended (x from the artifact's start and y, m; heading, rad).
     e = episodes[row]
     runs[row] = [dict(start=round(float(a - x0), 3), success=bool(s), distance=round(float(d), 4),
                       switch_x=None if np.isnan(x) else round(float(x), 3),
                       switch_speed=None if np.isnan(v) else round(float(v), 3), returned=bool(r),
-                      end_y=round(float(y), 3), end_yaw=round(float(yaw), 3))
-                 for a, x0, s, d, x, v, r, y, yaw in zip(e.artifact_x, e.start_x, e.success,
-                                                         e.distance, switches["switch_x"],
-                                                         switches["switch_speed"],
-                                                         switches["returned"], e.end_y, e.end_yaw)]
+                      end_x=round(float(ex - a), 3), end_y=round(float(y), 3),
+                      end_yaw=round(float(yaw), 3))
+                 for a, x0, s, d, x, v, r, ex, y, yaw in zip(
+                     e.artifact_x, e.start_x, e.success, e.distance, switches["switch_x"],
+                     switches["switch_speed"], switches["returned"], e.end_x, e.end_y, e.end_yaw)]
     print(f"{results.ROW_NAMES[row]}: Success {rows[row]['success']:.1f}%  Distance "
           f"{rows[row]['distance']:.1f}%  switched {rows[row]['switched']:.1f}%")
   settings = {"checkpoint": str(checkpoint), "walk_checkpoint": str(walk),

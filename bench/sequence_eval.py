@@ -4,8 +4,8 @@
     runs: compile and run seconds, against the goal of 300 s per 1000-run row on 2 cores;
   * packing: the same row over --compare-episodes runs and the first --compare-horizon steps,
     twice: packing the running episodes into smaller batches as they end (evaluate.make_run, the
-    default) and as one batch throughout, with the mean of every role (packing then changes no
-    outcome: the bench checks it).
+    default) and as one batch throughout, with the mean of every role (the bench reports whether
+    every outcome is the same; a moved run may round differently in a smaller batch).
 The last stdout line is a JSON object with the seconds and the ratios.
 
   python bench/sequence_eval.py [--episodes 1000] [--compare-episodes 400] [--compare-horizon 1200]

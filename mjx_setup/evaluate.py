@@ -99,9 +99,10 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
   running)` is called after each chunk. In a batch larger than every BATCH_LEVELS size, once at
   most a quarter of it still runs, the running episodes (and the first SHOWN_CANDIDATES, kept for
   the picture) are packed into the smallest level that holds them, so ended episodes stop costing
-  steps (not with `record`, which keeps every episode's steps). Packing is deterministic, but a
-  packed episode draws its sampled actions from other rows of the step's random numbers: a batch
-  of at most 256 episodes (every single-terrain table) runs unpacked, as one batch throughout.
+  steps (not with `record`, which keeps every episode's steps). Packing is deterministic; a moved
+  episode runs on in a smaller batch, whose XLA kernels may round differently (a chaotic fall can
+  then end a few steps apart), and draws its sampled actions from other rows of the step's random
+  numbers: a batch of at most 256 episodes (every single-terrain table) runs unpacked throughout.
   `run_with.timing` holds "compile_seconds", the time spent compiling (each batch size once), and
   "batch_sizes", those the last run used."""
   if episodes < 1 or horizon < 1:

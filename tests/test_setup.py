@@ -435,6 +435,7 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
   # fall may twist it, so its heading is only checked to be an angle).
   for run in written["runs"]["setup"]:
     assert abs(run["end_y"]) < 0.9 and abs(run["end_yaw"]) <= np.pi
+    assert abs(run["end_x"] + run["start"]) < 0.5   # end x from the block: near where it started
     assert (run["switch_speed"] is None) == (run["switch_x"] is None)
   assert (tmp / "results" / "single_jump.png").exists()
   with pytest.raises(ValueError, match="not a setup policy"):
