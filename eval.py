@@ -34,7 +34,8 @@ With --json the last stdout line is {"success": %, "distance": %, ...} (target: 
 {...}}).
 sequence: the paper's sequence tables: --episodes runs (default 1000) over every artifact once,
 shuffled per run (--without drops some: the paper's second table drops the jump), each run with
-and without setup policies on the same terrains and starts, one jitted batch per row. Each
+and without setup policies on the same terrains and starts, one batch per row (its running runs
+packed into smaller batches as the others end). Each
 artifact is served by its shipped setup policy and the target it was trained against, else by its
 shipped target alone, else by the walk (named in the output). Prints success and distance %,
 failures by artifact and on flat ground, and who served each artifact, beside the paper's; writes

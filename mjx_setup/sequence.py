@@ -1,5 +1,6 @@
 """The paper's sequence evaluation: runs over the artifacts in a random order, with and without
-setup policies, in one jitted batch per row.
+setup policies, one batch per row (jitted 1 s chunks; evaluate.make_run packs the runs still
+going into smaller batches as the others end).
 
 Each run's terrain holds every named artifact once, shuffled per run, one per 6 m slot
 (terrain.py), and the robot starts on flat ground `START_BEFORE` m before the first (the paper
