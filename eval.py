@@ -278,7 +278,6 @@ def export_system(args):
 def sequence_eval(args):
   """eval.py sequence: both rows of the paper's sequence table (see the docstring)."""
   import json
-  import time
   import jax
   from tqdm import tqdm
   from mjx_setup import artifacts, sequence, system
@@ -314,16 +313,14 @@ def sequence_eval(args):
     if fallbacks:
       print(f"  no policies of their own, walked over by the walk policy: {', '.join(fallbacks)}")
     rollout.compile(setup.policies, key)
-    first_compile_s = rollout.timing["compile_seconds"]
-    t1 = time.time()
     with tqdm(total=horizon, unit="step", desc=f"{row} ({args.episodes} runs)", dynamic_ncols=True,
               file=sys.stderr) as bar:
       def progress(done, total, running):
         bar.update(done - bar.n)
         bar.set_postfix(running=running)
       episodes, switches = rollout(setup.policies, key, progress)
-    compile_s = rollout.timing["compile_seconds"]     # ahead of the run and for each packed batch
-    run_s = time.time() - t1 - (compile_s - first_compile_s)
+    # Compiling ahead of the run and for each packed batch, and the run without it.
+    compile_s, run_s = rollout.timing["compile_seconds"], rollout.timing["run_seconds"]
     seconds["compile"] = round(seconds["compile"] + compile_s, 1)
     seconds["run"] = round(seconds["run"] + run_s, 1)
     result[row] = sequence.summarise(episodes, switches, serving, env.grid)

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")   # before jax: quiet the cache's XLA:CPU log
 import jax  # noqa: E402
@@ -52,12 +51,9 @@ def timed_row(setup, env, episodes: int, key, levels=None, horizon=None):
                                   horizon or sequence.horizon_for(env), setup.sampled,
                                   table=setup.table)
     rollout.compile(setup.policies, key)
-    before = rollout.timing["compile_seconds"]
-    t0 = time.time()
     episodes_out, switches = rollout(setup.policies, key)
-    compile_s = rollout.timing["compile_seconds"]
-    run_s = time.time() - t0 - (compile_s - before)
-    return episodes_out, switches, compile_s, run_s, list(rollout.timing["batch_sizes"])
+    t = rollout.timing
+    return episodes_out, switches, t["compile_seconds"], t["run_seconds"], list(t["batch_sizes"])
   finally:
     evaluate.BATCH_LEVELS = saved
 

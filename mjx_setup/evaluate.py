@@ -103,8 +103,8 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
   episode runs on in a smaller batch, whose XLA kernels may round differently (a chaotic fall can
   then end a few steps apart), and draws its sampled actions from other rows of the step's random
   numbers: a batch of at most 256 episodes (every single-terrain table) runs unpacked throughout.
-  `run_with.timing` holds "compile_seconds", the time spent compiling (each batch size once), and
-  "batch_sizes", those the last run used."""
+  `run_with.timing` holds "compile_seconds", the time spent compiling (each batch size once),
+  "run_seconds", the last run's wall-clock less its compiling, and "batch_sizes", those it used."""
   if episodes < 1 or horizon < 1:
     raise ValueError(f"need episodes >= 1 and horizon >= 1, got {episodes}, {horizon}")
   wrapped = env_lib.BatchedDepthWrapper(env_lib.brax_training.VmapWrapper(env)) \
@@ -166,7 +166,7 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
   def pack(carry, rows):
     return jax.tree.map(lambda x: x[rows], carry)
 
-  compiled, timing = {}, {"compile_seconds": 0.0, "batch_sizes": []}
+  compiled, timing = {}, {"compile_seconds": 0.0, "run_seconds": 0.0, "batch_sizes": []}
 
   def advance_for(params, carry, buffers, keys, i):
     size = int(carry[1].shape[0])
@@ -183,6 +183,7 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
     advance_for(params, carry, buffers, keys, 0)
 
   def run_with(params, key, progress: Optional[Callable] = None):
+    started, compiled_before = time.time(), timing["compile_seconds"]
     carry, buffers, keys, fixed = begin(params, key)
     timing["batch_sizes"] = [episodes]
     ids = np.arange(episodes)               # the episode in each row of the batch
@@ -209,6 +210,7 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
         ids = ids[rows]
         timing["batch_sizes"].append(len(rows))
     done = _scatter(done, ids, jax.tree.map(np.asarray, carry[2:]), episodes)
+    timing["run_seconds"] = time.time() - started - (timing["compile_seconds"] - compiled_before)
     steps, x_max, end = done
     f = jax.tree.map(np.asarray, fixed)
     qpos, recorded = jax.tree.map(lambda b: np.asarray(b)[:horizon], buffers)

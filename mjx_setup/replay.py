@@ -40,6 +40,7 @@ from mjx_setup import paths
 from mjx_setup import reference
 from mjx_setup import robot
 from mjx_setup import robot_state
+from mjx_setup import system
 from mjx_setup import training
 
 
@@ -73,7 +74,7 @@ def replay(env: env_lib.BipedEnv, policy, key, episodes: int, horizon: int, work
   sims = jax.tree.map(np.asarray, starts.pipeline_state)
   per = [(jax.tree.map(lambda a: a[e], sims), e, horizon, seed) for e in range(episodes)]
   if workers == 1:
-    _WORKER.update(config=env.config.to_json(), policy=policy)
+    _start_worker(env.config.to_json(), policy)
     runs = [_episode(*args) for args in per]
   else:
     with multiprocessing.get_context("spawn").Pool(
@@ -127,7 +128,8 @@ def _functions(config_json: str, table: Optional[controller.RoleTable]):
     f["oracle"] = jax.jit(lambda terrain, x: oracle_lib.read(terrain, x, cfg.detection_distance))
     f["tau_theta"] = jax.jit(lambda terrain, feet_x, contacts: oracle_lib.traversed(terrain, feet_x)
                              & robot_state.both_feet_down(contacts))
-    f["step"] = jax.jit(lambda *args: controller.step(table, *args))
+    f["control"] = jax.jit(lambda *args: system.control_step(table, *args))
+    f["entry"] = jax.jit(lambda info: controller.entry_of(table, info["role"], info["pair"])[0])
   return env, f
 
 
@@ -154,9 +156,7 @@ def _episode(sim, e, horizon, seed):
   contacts, swing, phase = _contacts(data, geoms), sim.swing, sim.phase
   vec = np.asarray(f["state"](data.qpos, data.qvel, contacts, contacts, swing, sim.terrain.heights))
   depth = _depth(model, data, env)
-  kind, pair, engaged, own, returned = controller.DEFAULT, 0, -1, False, False
-  switch_x, switch_speed = np.inf, np.nan
-  targeted = np.zeros(env.slots, bool)
+  info = system.initial_info(1, env.slots)
   start_x, x_max, steps, done_fell, done_goal, trajectory = data.qpos[0], data.qpos[0], 0, False, False, []
   while steps < horizon:
     if e == 0:
@@ -172,32 +172,24 @@ def _episode(sim, e, horizon, seed):
       reading = f["oracle"](terrain, jnp.asarray(data.qpos[0], jnp.float32))
       feet_x = data.geom_xpos[geoms, 0].astype(np.float32)
       tau = f["tau_theta"](terrain, feet_x, contacts)
-      old_kind = kind
-      new = f["step"](controller.ControlState(*(jnp.asarray([v], jnp.int32) for v in (kind, pair, engaged))),
-                      reading.index[None], reading.kind[None], reading.detected[None], tau[None],
-                      jnp.asarray([phase], jnp.float32), jnp.asarray(logits[None]))
-      kind, pair, engaged = (int(v[0]) for v in new)
-      now_own = kind == controller.TARGET and table.own_motion[pair]
-      if now_own != own:
+      speed = vec[robot_state.SLICES["lin_vel"].start]
+      info, restart = f["control"](info, jax.tree.map(lambda v: v[None], reading), tau[None],
+                                   jnp.asarray([phase], jnp.float32), jnp.asarray(logits[None]),
+                                   jnp.asarray([data.qpos[0]], jnp.float32), jnp.asarray([speed]))
+      if bool(restart[0]):
         phase = np.zeros_like(phase)      # a target's own motion starts anew (and the gait after it)
-      own = now_own
-      if kind == controller.TARGET:
-        if switch_x == np.inf:
-          switch_x, switch_speed = data.qpos[0], vec[robot_state.SLICES["lin_vel"].start]
-        if 0 <= engaged < env.slots:
-          targeted[engaged] = True
-      returned |= old_kind == controller.TARGET and kind == controller.DEFAULT
-      entry = 0 if kind == controller.DEFAULT else table.entry[1 + 2 * pair + (kind == controller.TARGET)]
+      entry = int(f["entry"](info))
       chosen = roles.policies[entry]
       action = np.tanh(outs[entry][:int(chosen.a["action_size"])])
+    own = bool(info["own_motion"][0])
     motion = int(own)
     ref = np.asarray(f["ref"][motion](phase))
     if env._gait_action:
       action, ref = (np.asarray(a) for a in env_lib.gait_scaled(action, ref, stance, not own,
                                                                  scale_residual))
     # The heading hold steers the walk (after a hand-back, unless it is set to steer always).
-    if actuation.heading_hold_on(hold) and kind == controller.DEFAULT and (
-        returned or not hold.get("from_handback", True)):
+    if actuation.heading_hold_on(hold) and int(info["role"][0]) == controller.DEFAULT and (
+        bool(info["returned"][0]) or not hold.get("from_handback", True)):
       ref = actuation.heading_held(ref, float(robot_state.yaw_of(data.qpos[3:7])), swing, hold)
     for _ in range(cfg.substeps):   # the motor command is feedback at the physics rate, as in MJX
       data.ctrl[:] = actuation.motor_command(action, ref, data.qpos[qj], data.qvel[vj], cfg.actuation)
@@ -217,12 +209,14 @@ def _episode(sim, e, horizon, seed):
     if done_fell or done_goal:
       break
   goal_x = sim.terrain.goal_x
+  switch_x = float(info["switch_x"][0])
   return dict(success=done_goal, fell=done_fell, steps=steps,
               distance=float(np.clip((x_max - start_x) / (goal_x - start_x), 0.0, 1.0)),
               speed=(data.qpos[0] - start_x) / max(steps, 1) / env.dt, end_x=data.qpos[0],
               start_x=start_x, end_y=data.qpos[1], end_yaw=float(robot_state.yaw_of(data.qpos[3:7])),
               max_x=x_max, switch_x=switch_x if np.isfinite(switch_x) else np.nan,
-              switch_speed=switch_speed, returned=returned, targeted=targeted,
+              switch_speed=float(info["switch_speed"][0]), returned=bool(info["returned"][0]),
+              targeted=np.asarray(info["targeted"][0]),
               trajectory=np.stack(trajectory) if trajectory else None)
 
 

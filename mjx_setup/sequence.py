@@ -33,6 +33,7 @@ from mjx_setup import artifacts as artifacts_lib
 from mjx_setup import checkpoints
 from mjx_setup import controller
 from mjx_setup import env as env_lib
+from mjx_setup import oracle as oracle_lib
 from mjx_setup import paths
 from mjx_setup import setup_ppo
 from mjx_setup import system
@@ -169,9 +170,8 @@ def horizon_for(env: env_lib.BipedEnv) -> int:
 
 def zones(episodes) -> tuple:
   """(lo, hi) x of each run's artifact zones, (N, K) each (module docstring)."""
-  codes = np.asarray(episodes.artifact_types)
-  detection = np.asarray([artifacts_lib.ALL[c].detection_distance for c in range(len(artifacts_lib.ALL))])
-  lo = episodes.artifact_starts - detection[codes]
+  detection = np.asarray(oracle_lib.DETECTION_BY_CODE)
+  lo = episodes.artifact_starts - detection[np.asarray(episodes.artifact_types)]
   hi = episodes.artifact_ends + AFTER
   hi[:, :-1] = np.minimum(hi[:, :-1], lo[:, 1:])
   return lo, hi
@@ -185,8 +185,7 @@ def summarise(episodes, switches: dict, serving: dict, grid) -> dict:
   failed = ~episodes.success
   end = episodes.end_x[:, None]
   at = (end >= lo) & (end < hi)                                   # (N, K)
-  names = [artifacts_lib.ALL[c].name for c in range(len(artifacts_lib.ALL))]
-  kinds = np.vectorize(lambda c: names[c])(episodes.artifact_types)
+  kinds = np.asarray(terrain_lib.TERRAIN_NAMES)[episodes.artifact_types]
   failures = {n: int((failed[:, None] & at & (kinds == n)).sum()) for n in serving}
   failures["flat"] = int((failed & ~at.any(axis=1)).sum())
   reached = episodes.max_x[:, None] >= lo
@@ -263,7 +262,7 @@ def plot(result: dict, episodes, grid, path: pathlib.Path) -> pathlib.Path:
   path_xy = episodes.trajectory[:, :2]
   top.plot(path_xy[:, 0], path_xy[:, 1], "r-", lw=1.5)
   shown = episodes.shown
-  kinds = [artifacts_lib.ALL[c].name for c in episodes.artifact_types[shown]]
+  kinds = np.asarray(terrain_lib.TERRAIN_NAMES)[episodes.artifact_types[shown]]
   for x, name in zip(episodes.artifact_starts[shown], kinds):
     top.text(x, grid.width / 2 - 0.4, name, fontsize=8)
   top.set_title(f"run {shown} ({'reached the goal' if episodes.success[shown] else 'failed'}), "

@@ -150,10 +150,31 @@ def initial_info(episodes: int, slots: int = 1) -> dict:
           "targeted": jnp.zeros((episodes, slots), bool)}
 
 
+def control_step(table: controller.RoleTable, info: dict, reading, tau_theta, phase, switch_logits,
+                 x, speed):
+  """(info, restart): the controller's step (controller.step on the oracle `reading`, tau_theta,
+  the acting motion's `phase` and each artifact's setup logit, (B, artifacts)) and its bookkeeping
+  in `info` (initial_info's keys) at base x `x` and forward speed `speed`; `restart` says where the
+  motion starts anew (a switch to or from a target with its own motion). MJX's `switch_roles` and
+  the native C replay both step through it."""
+  old = controller.ControlState(info["role"], info["pair"], info["engaged"])
+  new = controller.step(table, old, reading.index, reading.kind, reading.detected, tau_theta, phase,
+                        switch_logits)
+  own = (new.kind == controller.TARGET) & jnp.asarray(table.own_motion)[new.pair]
+  is_target = new.kind == controller.TARGET
+  first_target = is_target & (info["switch_x"] == jnp.inf)
+  on_slot = jax.nn.one_hot(new.engaged, info["targeted"].shape[1], dtype=bool)   # -1: no slot
+  return {**info, "role": new.kind, "pair": new.pair, "engaged": new.engaged, "own_motion": own,
+          "switch_x": jnp.where(first_target, x, info["switch_x"]),
+          "switch_speed": jnp.where(first_target, speed, info["switch_speed"]),
+          "returned": info["returned"] | ((old.kind == controller.TARGET)
+                                          & (new.kind == controller.DEFAULT)),
+          "targeted": info["targeted"] | (on_slot & is_target[:, None])}, own != info["own_motion"]
+
+
 def switch_roles(env: env_lib.BipedEnv, table: controller.RoleTable | None = None):
-  """`switch(state, switch_logits) -> state`: the controller's step for a batch (controller.step
-  on the oracle, tau_theta and each artifact's setup logit, (B, artifacts) or (B,) for one) and its
-  bookkeeping in state.info.
+  """`switch(state, switch_logits) -> state`: `control_step` for a batch of env states (the setup
+  logits (B, artifacts), or (B,) for one artifact).
 
   Walk and setup share the gait (its clock runs on); a switch to or from a target with its own
   motion starts the new motion from its beginning. Training passes the setup policy's sampled
@@ -161,28 +182,14 @@ def switch_roles(env: env_lib.BipedEnv, table: controller.RoleTable | None = Non
   table = table or single_table(env.config)
   oracle = jax.vmap(env.oracle)
   tau_theta = jax.vmap(env.tau_theta)
-  own_motion = jnp.asarray(table.own_motion)
 
   def switch(state, switch_logits):
-    sim, info = state.pipeline_state, state.info
+    sim = state.pipeline_state
     logits = switch_logits[:, None] if switch_logits.ndim == 1 else switch_logits
-    reading = oracle(sim)
-    old = controller.ControlState(info["role"], info["pair"], info["engaged"])
-    new = controller.step(table, old, reading.index, reading.kind, reading.detected, tau_theta(sim),
-                          sim.phase, logits)
-    own = (new.kind == controller.TARGET) & own_motion[new.pair]
-    sim = sim.replace(phase=jnp.where(own != info["own_motion"], 0.0, sim.phase))
-    is_target = new.kind == controller.TARGET
-    first_target = is_target & (info["switch_x"] == jnp.inf)
     speed = state.obs["state"][:, FORWARD_SPEED]     # what the switching policy saw
-    slots = info["targeted"].shape[1]
-    on_slot = jax.nn.one_hot(new.engaged, slots, dtype=bool)   # engaged -1: no slot
-    info = {**info, "role": new.kind, "pair": new.pair, "engaged": new.engaged, "own_motion": own,
-            "switch_x": jnp.where(first_target, sim.data.qpos[:, 0], info["switch_x"]),
-            "switch_speed": jnp.where(first_target, speed, info["switch_speed"]),
-            "returned": info["returned"] | ((old.kind == controller.TARGET)
-                                            & (new.kind == controller.DEFAULT)),
-            "targeted": info["targeted"] | (on_slot & is_target[:, None])}
+    info, restart = control_step(table, state.info, oracle(sim), tau_theta(sim), sim.phase, logits,
+                                 sim.data.qpos[:, 0], speed)
+    sim = sim.replace(phase=jnp.where(restart, 0.0, sim.phase))
     return state.replace(pipeline_state=sim, info=info)
   return switch
 
