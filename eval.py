@@ -138,9 +138,14 @@ def main(argv=None):
     import os
     os.environ.setdefault("MUJOCO_GL", "osmesa")
   import jax
-  import numpy as np
-  from mjx_setup import env as env_lib
-  from mjx_setup import cli, evaluate, paths, reference, training
+  from mjx_setup import cli
+  from mjx_setup import paths
+  from mjx_setup.evaluation import results
+  from mjx_setup.policies import saved
+  from mjx_setup.sim import env as env_lib
+  from mjx_setup.sim import reference
+  from mjx_setup.sim import rollouts
+  from mjx_setup.training import config as training_config
   cli.use_compilation_cache()
 
   if args.episodes is None:
@@ -152,10 +157,10 @@ def main(argv=None):
   if args.kind == "sequence":
     return sequence_eval(args)
   if args.kind in ("target", "single", "export") and args.terrain is None:
-    args.terrain = "jump"
-  if args.kind in ("target", "single", "export") and args.terrain not in training.TARGET_TERRAINS:
+    args.terrain = training_config.TARGET_TERRAINS[0]   # the first artifact with a target: the jump
+  if args.kind in ("target", "single", "export") and args.terrain not in training_config.TARGET_TERRAINS:
     raise ValueError(f"unknown terrain {args.terrain!r} for {args.kind} (one of: "
-                     f"{', '.join(training.TARGET_TERRAINS)})")
+                     f"{', '.join(training_config.TARGET_TERRAINS)})")
   if args.backend == "c" and args.kind not in ("walk", "single"):
     raise ValueError(f"--backend c is built for walk and single, not yet for {args.kind}")
   if args.kind == "single":
@@ -178,23 +183,24 @@ def main(argv=None):
   if args.kind == "walk" and args.walk_checkpoint is not None:
     raise ValueError("--walk-checkpoint goes with target (the No Setup Policy row), not walk")
   checkpoint = args.checkpoint or paths.shipped(args.kind, args.terrain)
-  policy, cfg, manifest = training.load_policy(checkpoint, deterministic=not args.stochastic)
+  policy, cfg, manifest = saved.load_policy(checkpoint, deterministic=not args.stochastic)
   trained_as = cfg.get("kind", "walk")
   if trained_as != args.kind or (args.kind == "target" and cfg.env.terrain != args.terrain):
     raise ValueError(f"{checkpoint} holds a {trained_as} policy for terrain {cfg.env.terrain!r}, "
                      f"not a {args.kind} policy{' for ' + repr(args.terrain) if args.terrain else ''}")
-  env = env_lib.BipedEnv(training.eval_env_config(cfg.env))   # full terrain, no curriculum
+  env = env_lib.BipedEnv(training_config.eval_env_config(cfg.env))   # full terrain, no curriculum
   horizon = args.horizon or int(cfg.ppo.episode_length)
   assist = {"assist": jax.numpy.full((args.episodes,), args.assist)} if args.assist else None
   if args.backend == "c":
     if args.stochastic or args.assist or args.walk_checkpoint or args.gif or args.strip:
       raise ValueError("--backend c runs the mean actions, unassisted, with no pictures")
-    from mjx_setup import export, replay
+    from mjx_setup.evaluation import replay
+    from mjx_setup.policies import export
     episodes = replay.replay(env, export.NumpyPolicy.from_checkpoint(checkpoint),
                              jax.random.PRNGKey(args.seed), args.episodes, horizon,
                              replay.WORKERS)[0]
   else:
-    episodes = evaluate.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon,
+    episodes = rollouts.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon,
                                 assist)
   result = episodes.summary()
   if args.kind == "target":
@@ -206,11 +212,13 @@ def main(argv=None):
   if args.kind == "walk":
     result.update(reference_speed=round(reference.speed(cfg.env.reference), 3))
   if args.kind == "target" and args.walk_checkpoint is not None:
-    from mjx_setup import system, value_check
+    from mjx_setup.evaluation import value_check
+    from mjx_setup.policies import system
+    from mjx_setup.policies import system_rollout
     setup, system_env = system.load(args.walk_checkpoint, checkpoint)
-    no_setup, switches = system.rollout(system_env, setup, jax.random.PRNGKey(args.seed),
+    no_setup, switches = system_rollout.rollout(system_env, setup, jax.random.PRNGKey(args.seed),
                                         args.episodes, int(args.horizon or 1200))
-    result["no_setup"] = system.switch_summary(no_setup, switches)
+    result["no_setup"] = system_rollout.switch_summary(no_setup, switches)
     print(f"no setup policy on {cfg.env.terrain}: Success {result['no_setup']['success']:.1f}%  "
           f"Distance {result['no_setup']['distance']:.1f}%  (paper: 1.5% / 51.3%); failed runs: "
           f"{where(result['no_setup']['failed_where'], args.terrain)}")
@@ -227,7 +235,7 @@ def main(argv=None):
     result.update(assist=args.assist)
     record_as += f"_assist{args.assist:g}"
     title += f" under assistance {args.assist:g}"
-  cli.report(title, result, checkpoint, record_as, args.record, args.json)
+  results.report(title, result, checkpoint, record_as, args.record, args.json)
   return 0
 
 
@@ -244,10 +252,10 @@ def where(failed: dict, terrain: str) -> str:
 
 
 def pictures(args, grid, episodes):
-  """--gif and --strip: the shown episode (evaluate.Episodes.shown) as a GIF and a picture sequence."""
+  """--gif and --strip: the shown episode (rollouts.Episodes.shown) as a GIF and a picture sequence."""
   if not (args.gif or args.strip):
     return
-  from mjx_setup import render
+  from mjx_setup.sim import render
   which = (f"episode {episodes.shown} ("
            f"{'succeeded' if episodes.success[episodes.shown] else 'no episode succeeded'})")
   if args.gif:
@@ -261,7 +269,8 @@ def pictures(args, grid, episodes):
 def export_system(args):
   """eval.py export: the switching system's roles, each checked against JAX (see the docstring)."""
   import json
-  from mjx_setup import export, paths
+  from mjx_setup import paths
+  from mjx_setup.policies import export
   checkpoint = args.checkpoint or paths.shipped("setup", args.terrain)
   out = args.out or pathlib.Path("exported")
   summary = export.export_system(checkpoint, out, args.walk_checkpoint, args.target_checkpoint)
@@ -280,7 +289,10 @@ def sequence_eval(args):
   import json
   import jax
   from tqdm import tqdm
-  from mjx_setup import artifacts, sequence, system
+  from mjx_setup import artifacts
+  from mjx_setup.evaluation import sequence
+  from mjx_setup.policies import system
+  from mjx_setup.policies import system_rollout
   for flag, value in (("--terrain", args.terrain), ("--checkpoint", args.checkpoint),
                       ("--target-checkpoint", args.target_checkpoint), ("--start-x-from", args.start_x_from),
                       ("--save-states", args.save_states), ("--gif", args.gif), ("--strip", args.strip)):
@@ -306,7 +318,7 @@ def sequence_eval(args):
                                         walk_checkpoint=args.walk_checkpoint)
     setup = setup._replace(sampled=sampled)
     horizon = args.horizon or sequence.horizon_for(env)
-    rollout = system.make_rollout(env, setup.apply_fn, setup.distribution, args.episodes, horizon,
+    rollout = system_rollout.make_rollout(env, setup.apply_fn, setup.distribution, args.episodes, horizon,
                                   setup.sampled, table=setup.table)
     fallbacks = [n for n, s in serving.items() if s.target is None]
     print(f"{sequence.ROW_NAMES[row]}: " + ", ".join(f"{n}: {s.label()}" for n, s in serving.items()))
@@ -345,7 +357,14 @@ def single(args):
   """eval.py single: No Setup Policy and Setup Policy on the same starts (see the docstring)."""
   import jax
   import numpy as np
-  from mjx_setup import actuation, checkpoints, paths, results, setup_ppo, start_states, system
+  from mjx_setup import paths
+  from mjx_setup.evaluation import results
+  from mjx_setup.policies import checkpoints
+  from mjx_setup.policies import setup as setup_lib
+  from mjx_setup.policies import system
+  from mjx_setup.policies import system_rollout
+  from mjx_setup.sim import actuation
+  from mjx_setup.sim import start_states
   if args.stochastic or args.value_check or args.assist:
     raise ValueError("--stochastic, --value-check and --assist do not apply to single")
   if args.save_states_every < 1:
@@ -373,18 +392,19 @@ def single(args):
     raise ValueError("--backend c runs the mean torques (the switch sampled or not), with no "
                      "pictures or saved states")
   for row, (setup, env) in (("no_setup", system.load(walk, target, hold, start_x_from)),
-                            ("setup", setup_ppo.load(walk, target, checkpoint, hold, start_x_from))):
+                            ("setup", setup_lib.load(walk, target, checkpoint, hold, start_x_from))):
     setup = setup._replace(sampled=sampled)
     record = start_states.recorder(env.grid) if args.save_states and row == "setup" else None
     if args.backend == "c":
-      from mjx_setup import replay, training
-      roles = replay.system_roles(setup, int(training.checkpoint_config(walk).ppo.depth_pool),
+      from mjx_setup.evaluation import replay
+      from mjx_setup.policies import saved
+      roles = replay.system_roles(setup, int(saved.checkpoint_config(walk).ppo.depth_pool),
                                   system.single_table(env.config), bool(sampled))
       episodes[row], switches = replay.replay(env, roles, key, args.episodes, horizon,
                                               replay.WORKERS, args.seed)
     else:
-      episodes[row], switches = system.rollout(env, setup, key, args.episodes, horizon, record)
-    rows[row] = system.switch_summary(episodes[row], switches)
+      episodes[row], switches = system_rollout.rollout(env, setup, key, args.episodes, horizon, record)
+    rows[row] = system_rollout.switch_summary(episodes[row], switches)
     # Per run: where it started (m before the artifact), success, distance, where it switched (x
     # from the artifact's start, m; None: never) and how fast it walked there (m/s), and where it
     # ended (x from the artifact's start and y, m; heading, rad).

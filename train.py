@@ -95,14 +95,16 @@ def parse_args(argv=None):
 def setup_config(args):
   """The setup run's config from its defaults, --config and the flags."""
   import math
-  from mjx_setup import setup_ppo, training
+  from mjx_setup.training import config as training_config
+  from mjx_setup.training import setup_config
+  from mjx_setup.training import setup_ppo
   for flag in ("no_depth", "assist"):
     if getattr(args, flag) not in (None, False):
       raise ValueError(f"--{flag.replace('_', '-')} does not apply to setup (its env is the walk "
                        "policy's, with no curriculum)")
-  cfg = setup_ppo.run_config(args.terrain)
+  cfg = setup_config.run_config(args.terrain)
   if args.config:
-    training.merge_config(cfg, training.load_run_config_overrides(args.config))
+    training_config.merge_config(cfg, training_config.load_run_config_overrides(args.config))
   for flag, key in (("num_timesteps", "num_timesteps"), ("num_envs", "num_envs"), ("seed", "seed")):
     if getattr(args, flag) is not None:
       cfg.ppo[key] = getattr(args, flag)
@@ -130,17 +132,19 @@ def setup_config(args):
     cfg.reward.extended = False
   if args.extend_until is not None:
     cfg.reward.extend_until = args.extend_until
-  setup_ppo.check_config(cfg)
+  setup_config.check_config(cfg)
   return cfg
 
 
 def main(argv=None):
   args = parse_args(argv)
-  from mjx_setup import cli, training  # heavy imports after --help
+  from mjx_setup import cli  # heavy imports after --help
+  from mjx_setup.training import config as training_config
+  from mjx_setup.training import ppo as training_ppo
   cli.use_compilation_cache()
 
   if args.kind in ("target", "setup") and args.terrain is None:
-    raise ValueError(f"{args.kind} needs --terrain (one of: {', '.join(training.TARGET_TERRAINS)})")
+    raise ValueError(f"{args.kind} needs --terrain (one of: {', '.join(training_config.TARGET_TERRAINS)})")
   if args.kind != "setup":
     for flag in ("walk_checkpoint", "target_checkpoint", "reward", "no_init", "gait_control",
                  "gait_scales", "heading_hold", "start_x_from", "no_extended_reward", "extend_until",
@@ -148,7 +152,7 @@ def main(argv=None):
       if getattr(args, flag) not in (None, False):
         raise ValueError(f"--{flag.replace('_', '-')} applies to setup only")
   if args.kind == "setup":
-    from mjx_setup import setup_ppo
+    from mjx_setup.training import setup_ppo
     cfg = setup_config(args)
     if args.print_config:
       print(cfg.to_json(indent=2))
@@ -159,7 +163,7 @@ def main(argv=None):
                                  reset_action_std=args.reset_action_std)
     print(json.dumps({"out": str(out), **metrics}))
     return 0
-  cfg = training.load_run_config(args.config, args.kind, args.terrain)
+  cfg = training_config.load_run_config(args.config, args.kind, args.terrain)
   for flag, key in (("num_timesteps", "num_timesteps"), ("num_envs", "num_envs"),
                     ("num_evals", "num_evals"), ("seed", "seed")):
     value = getattr(args, flag)
@@ -178,7 +182,7 @@ def main(argv=None):
     return 0
   out = args.out or pathlib.Path("runs") / (args.kind if args.kind == "walk" else
                                             f"target_{args.terrain}")
-  _, metrics = training.train(cfg, out, resume=args.resume, reset_action_std=args.reset_action_std)
+  _, metrics = training_ppo.train(cfg, out, resume=args.resume, reset_action_std=args.reset_action_std)
   print(json.dumps({"out": str(out), **{k: metrics[k] for k in sorted(metrics) if k.startswith("eval/episode_")
                                          and not k.endswith("_std")}}))
   return 0

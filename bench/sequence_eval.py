@@ -3,7 +3,7 @@
   * row: one row of `eval.py sequence` (with setup policies, the shipped defaults) over --episodes
     runs: compile and run seconds, against the goal of 300 s per 1000-run row on 2 cores;
   * packing: the same row over --compare-episodes runs and the first --compare-horizon steps,
-    twice: packing the running episodes into smaller batches as they end (evaluate.make_run, the
+    twice: packing the running episodes into smaller batches as they end (rollouts.make_run, the
     default) and as one batch throughout, with the mean of every role (the bench reports whether
     every outcome is the same; a moved run may round differently in a smaller batch).
 The last stdout line is a JSON object with the seconds and the ratios.
@@ -22,9 +22,9 @@ import numpy as np  # noqa: E402
 
 from mjx_setup import artifacts  # noqa: E402
 from mjx_setup import cli  # noqa: E402
-from mjx_setup import evaluate  # noqa: E402
-from mjx_setup import sequence  # noqa: E402
-from mjx_setup import system  # noqa: E402
+from mjx_setup.evaluation import sequence  # noqa: E402
+from mjx_setup.policies import system_rollout  # noqa: E402
+from mjx_setup.sim import rollouts  # noqa: E402
 
 GOAL_S = 300.0   # per 1000-run row
 
@@ -43,11 +43,11 @@ def parse_args(argv=None):
 
 def timed_row(setup, env, episodes: int, key, levels=None, horizon=None):
   """(Episodes, switches, compile s, run s, batch sizes) of one row."""
-  saved = evaluate.BATCH_LEVELS
+  saved = rollouts.BATCH_LEVELS
   try:
     if levels is not None:
-      evaluate.BATCH_LEVELS = levels
-    rollout = system.make_rollout(env, setup.apply_fn, setup.distribution, episodes,
+      rollouts.BATCH_LEVELS = levels
+    rollout = system_rollout.make_rollout(env, setup.apply_fn, setup.distribution, episodes,
                                   horizon or sequence.horizon_for(env), setup.sampled,
                                   table=setup.table)
     rollout.compile(setup.policies, key)
@@ -55,7 +55,7 @@ def timed_row(setup, env, episodes: int, key, levels=None, horizon=None):
     t = rollout.timing
     return episodes_out, switches, t["compile_seconds"], t["run_seconds"], list(t["batch_sizes"])
   finally:
-    evaluate.BATCH_LEVELS = saved
+    rollouts.BATCH_LEVELS = saved
 
 
 def main(argv=None):

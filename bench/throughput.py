@@ -25,9 +25,9 @@ from mujoco import mjx
 from mujoco import rollout
 
 from mjx_setup import artifacts
-from mjx_setup import depth as depth_lib
-from mjx_setup import robot
-from mjx_setup import terrain as terrain_lib
+from mjx_setup.sim import depth as depth_lib
+from mjx_setup.sim import robot
+from mjx_setup.sim import terrain as terrain_lib
 
 PHYSICS_PER_DEPTH = 6   # 120 Hz physics / 20 Hz depth
 

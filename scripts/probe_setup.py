@@ -74,8 +74,16 @@ def main(argv=None):
   import jax.numpy as jnp
   import ml_collections
   import numpy as np
-  from mjx_setup import checkpoints, controller, evaluate, robot_state, setup_ppo, setup_rewards, system
-  from mjx_setup import env as env_lib
+  from mjx_setup.policies import checkpoints
+  from mjx_setup.policies import controller
+  from mjx_setup.policies import setup as setup_lib
+  from mjx_setup.policies import system
+  from mjx_setup.sim import actuation
+  from mjx_setup.sim import env as env_lib
+  from mjx_setup.sim import robot_state
+  from mjx_setup.sim import rollouts
+  from mjx_setup.training import setup_ppo
+  from mjx_setup.training import setup_rewards
 
   if args.episodes < 1 or args.horizon < 2:
     raise ValueError(f"need --episodes >= 1 and --horizon >= 2, got {args.episodes}, {args.horizon}")
@@ -88,9 +96,9 @@ def main(argv=None):
     raise ValueError("--mode stand and --gait-ramp need a setup policy trained with gait_control")
   if args.gait_ramp and not args.gait_ramp[0] > args.gait_ramp[1]:
     raise ValueError(f"--gait-ramp FROM TO needs FROM > TO, got {args.gait_ramp}")
-  setup, _ = setup_ppo.load(cfg.walk_checkpoint, cfg.target_checkpoint, args.checkpoint)
-  frozen, _, walk_cfg, target_cfg, _ = setup_ppo.load_frozen(cfg)
-  env_cfg = (setup_ppo.training_env_config if args.training_env else setup_ppo.system_env_config)(
+  setup, _ = setup_lib.load(cfg.walk_checkpoint, cfg.target_checkpoint, args.checkpoint)
+  frozen, _, walk_cfg, target_cfg, _ = setup_lib.load_frozen(cfg)
+  env_cfg = (setup_ppo.training_env_config if args.training_env else setup_lib.system_env_config)(
       cfg, walk_cfg, target_cfg)
   env_cfg.start_states, env_cfg.start_states_share = "", 0.0
   if args.start_states:
@@ -100,7 +108,7 @@ def main(argv=None):
     if args.start_yaw is not None:
       env_cfg.start_yaw = args.start_yaw
   env = env_lib.BipedEnv(env_cfg)
-  target_value = setup_ppo.make_networks(env, walk_cfg, target_cfg).target_value_apply
+  target_value = setup_lib.make_networks(env, walk_cfg, target_cfg).target_value_apply
   gamma = float(target_cfg.ppo.discounting)
   switch = system.switch_roles(env)
   n, h = args.episodes, args.horizon
@@ -131,7 +139,7 @@ def main(argv=None):
       gait = jnp.clip((d - near) / (far - near), 0.0, 1.0) - 1.0
       action = action.at[:, -1].set(jnp.where(role == controller.SETUP, gait, action[:, -1]))
     info = {**state.info, "setup_steps": state.info["setup_steps"] + (role == controller.SETUP),
-            "p_switch": jax.nn.sigmoid(setup_out[:, -1]), "gait_scale": env_lib.gait_scale(gait)}
+            "p_switch": jax.nn.sigmoid(setup_out[:, -1]), "gait_scale": actuation.gait_scale(gait)}
     return action, state.replace(info=info)
 
   def record(state):
@@ -146,7 +154,7 @@ def main(argv=None):
 
   info = {**system.initial_info(n), "setup_steps": jnp.zeros(n, jnp.int32),
           "p_switch": jnp.zeros(n), "gait_scale": jnp.ones(n)}
-  run = evaluate.make_run(env, act, n, h, info, record)
+  run = rollouts.make_run(env, act, n, h, info, record)
   episodes, final = run(setup.policies, jax.random.PRNGKey(args.seed))
   rec = episodes.recorded
   alive = np.arange(h)[:, None] < episodes.steps[None, :]

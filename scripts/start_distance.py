@@ -32,7 +32,7 @@ def parse_args(argv=None):
 
 def main(argv=None):
   args = parse_args(argv)
-  from mjx_setup import terrain as terrain_lib
+  from mjx_setup.sim import terrain as terrain_lib
   lo, hi = terrain_lib.START_X_RANGE
   if not lo <= args.before <= hi:
     raise ValueError(f"--before must be in the paper's [{lo}, {hi}] m, got {args.before}")
@@ -42,11 +42,13 @@ def main(argv=None):
   import jax.numpy as jnp
   import numpy as np
   from PIL import Image, ImageDraw
-  from mjx_setup import env as env_lib
-  from mjx_setup import render, robot
+  from mjx_setup.sim import env as env_lib
+  from mjx_setup.sim import env_config as env_config_lib
+  from mjx_setup.sim import render
+  from mjx_setup.sim import robot
 
   rows = []
-  for reading in env_lib.START_X_FROM:
+  for reading in env_config_lib.START_X_FROM:
     env = env_lib.make(terrain="jump", difficulty=1.0, depth="off", start_x=(args.before, args.before),
                        start_y=0.0, start_yaw=0.0, start_x_from=reading)
     state = jax.jit(env.reset)(jax.random.PRNGKey(0))

@@ -7,7 +7,7 @@ The paper's "No Setup Policy" row hands from the walk policy to the target polic
 oracle detects the artifact (ours: 1.5 m before it, docs/simulation.md, "Oracle"). Run with the detection
 distance d instead, it measures the switch a setup policy initialised from the walk policy could
 learn first, before any setting up: keep walking to d, then switch (starts nearer than d switch
-at once, standing). Each distance is one jitted batch of the system (system.rollout) on the same
+at once, standing). Each distance is one jitted batch of the system (system_rollout.rollout) on the same
 starts (eval.py single's seed), so the rows compare. Writes switch_distance_<terrain>.md/.json to
 --out; with --json the last stdout line is {"<d>": {"success": %, "distance": %, ...}, ...}.
 """
@@ -54,17 +54,18 @@ def main(argv=None):
   if args.episodes < 1:
     raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
   import jax
-  from mjx_setup import env as env_lib
-  from mjx_setup import system
+  from mjx_setup.policies import system
+  from mjx_setup.policies import system_rollout
+  from mjx_setup.sim import env as env_lib
 
   setup, env = system.load(args.walk_checkpoint, args.target_checkpoint)
   rows = {}
   for d in args.distances:
     cfg = env.config.copy_and_resolve_references()
     cfg.detection_distance = d
-    result, switches = system.rollout(env_lib.BipedEnv(cfg), setup, jax.random.PRNGKey(args.seed),
+    result, switches = system_rollout.rollout(env_lib.BipedEnv(cfg), setup, jax.random.PRNGKey(args.seed),
                                       args.episodes, args.horizon)
-    rows[str(d)] = system.switch_summary(result, switches)
+    rows[str(d)] = system_rollout.switch_summary(result, switches)
     print(f"detection {d} m: {rows[str(d)]}", flush=True)
   md = (f"No Setup Policy on {env.config.terrain}, the oracle's detection distance swept "
         f"({args.episodes} runs each, seed {args.seed}; walk {args.walk_checkpoint}, "

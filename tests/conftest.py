@@ -1,9 +1,10 @@
 """Shared test setup: OSMesa for offscreen rendering, a persistent JAX compilation cache."""
 import os
-import pathlib
 
 # Before anything imports mujoco: its offscreen renderer picks the GL backend at import.
 os.environ.setdefault("MUJOCO_GL", "osmesa")
+# XLA logs a spurious "machine type" error for every program loaded from the cache (as the CLIs).
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 # Before jax starts its CPU backend: most of the suite's time is XLA compiling functions that then
 # run on small batches, and LLVM's optimisation passes are most of a compile. Without them two
 # env tests took 41 s instead of 74 s; the programs run slower, the results are the same programs'.

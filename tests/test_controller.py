@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from brax.training.acme import running_statistics
 
-from mjx_setup import controller as C
-from mjx_setup import networks
+from mjx_setup.policies import controller as C
+from mjx_setup.policies import networks
 
 OBS_SIZE = {"state": (51,), "pixels/depth": (48, 48, 1)}
 

@@ -5,9 +5,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_setup import depth as D
-from mjx_setup import robot
-from mjx_setup import terrain as T
+from mjx_setup.sim import depth as D
+from mjx_setup.sim import robot
+from mjx_setup.sim import terrain as T
 
 G = T.SINGLE_GRID
 CAM = D.DEFAULT_CAMERA

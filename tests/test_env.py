@@ -4,12 +4,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_setup import controller
-from mjx_setup import env as E
-from mjx_setup import robot
-from mjx_setup import robot_state as RS
-from mjx_setup import start_states as SS
-from mjx_setup import terrain as T
+from mjx_setup.policies import controller
+from mjx_setup.sim import actuation
+from mjx_setup.sim import env as E
+from mjx_setup.sim import env_config as env_config_lib
+from mjx_setup.sim import robot
+from mjx_setup.sim import robot_state as RS
+from mjx_setup.sim import start_states as SS
+from mjx_setup.sim import terrain as T
+from mjx_setup.training import ppo as training_ppo
 
 S = RS.SLICES
 N_ENVS = 16
@@ -228,7 +231,7 @@ def test_bad_start_states_are_named(tmp_path):
 
 def test_gait_amplitude_action_scales_the_walk_gaits_swing():
   """The extra action: a >= 0 keeps the gait (the same physics as without it), a = -1 the stance."""
-  from mjx_setup import reference
+  from mjx_setup.sim import reference
   params = reference.default_params()
   phase = jnp.asarray(0.3)   # mid-swing of the right leg
   gait, still = reference.joint_targets(phase, params), reference.stance(params)
@@ -238,7 +241,7 @@ def test_gait_amplitude_action_scales_the_walk_gaits_swing():
   np.testing.assert_allclose(still + 0.4 * (gait - still), reference.joint_targets(phase, half), atol=1e-6)
   assert float(jnp.max(jnp.abs(gait - still))) > 0.5      # the swing the residual cannot cancel
 
-  cfg = E.default_config()
+  cfg = env_config_lib.default_config()
   cfg.actuation.mode, cfg.depth = "pd_residual", "off"
   plain = E.BipedEnv(cfg)
   cfg.gait_amplitude_action = True
@@ -260,7 +263,7 @@ def test_heading_hold_steers_only_the_walk_role_and_only_when_turned():
   """With a heading hold, a turned robot's step after a hand-back differs under the default role
   from the same step under another role, or before any hand-back (which the hold leaves alone);
   facing the course, the two are the same."""
-  cfg = E.default_config()
+  cfg = env_config_lib.default_config()
   cfg.actuation.mode, cfg.depth = "pd_residual", "off"
   cfg.heading_hold.stance, cfg.heading_hold.swing = 0.2, 0.2
   env = E.BipedEnv(cfg)
@@ -289,19 +292,19 @@ def test_gait_action_scaling_the_residual_blends_the_walk_with_a_stance_hold():
   """gait_action_scales="swing_and_residual": g = 0 gives the stance with no residual whatever the
   policy's residual (a PD hold); a >= 0 the walk policy's residual and gait exactly; the target's
   action and motion are never scaled."""
-  from mjx_setup import reference
+  from mjx_setup.sim import reference
   params = reference.default_params()
   gait, still = reference.joint_targets(jnp.asarray(0.3), params), reference.stance(params)
   residual = jnp.linspace(-0.8, 0.8, 12)
   for a, walking, want_residual, want_ref in ((-1.0, True, 0.0 * residual, still),
                                               (0.4, True, residual, gait),
                                               (-1.0, False, residual, gait)):
-    got_residual, got_ref = E.gait_scaled(jnp.append(residual, a), gait, still, jnp.asarray(walking), True)
+    got_residual, got_ref = actuation.gait_scaled(jnp.append(residual, a), gait, still, jnp.asarray(walking), True)
     np.testing.assert_array_equal(np.asarray(got_residual), np.asarray(want_residual))
     np.testing.assert_allclose(np.asarray(got_ref), np.asarray(want_ref), atol=1e-6)
-  half_residual, _ = E.gait_scaled(jnp.append(residual, -0.5), gait, still, jnp.asarray(True), True)
+  half_residual, _ = actuation.gait_scaled(jnp.append(residual, -0.5), gait, still, jnp.asarray(True), True)
   np.testing.assert_allclose(np.asarray(half_residual), 0.5 * np.asarray(residual), atol=1e-7)
-  kept_residual, _ = E.gait_scaled(jnp.append(residual, -1.0), gait, still, jnp.asarray(True), False)
+  kept_residual, _ = actuation.gait_scaled(jnp.append(residual, -1.0), gait, still, jnp.asarray(True), False)
   np.testing.assert_array_equal(np.asarray(kept_residual), np.asarray(residual))   # "swing"
   with pytest.raises(ValueError, match="'stride'"):
     E.make(gait_amplitude_action=True, gait_action_scales="stride")
@@ -388,7 +391,7 @@ def test_depth_refreshes_at_20hz_and_is_gimballed(env, fns):
 
 def test_batched_depth_wrapper_matches_inline_render():
   env = E.make(terrain="gaps", depth="external")
-  wrapped = E.wrap(env, episode_length=100)
+  wrapped = training_ppo.wrap(env, episode_length=100)
   state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(4), 2))
   step = jax.jit(wrapped.step)
   first = np.asarray(state.obs["pixels/depth"])
@@ -401,9 +404,9 @@ def test_batched_depth_wrapper_matches_inline_render():
 
 
 def test_an_ended_episode_does_not_stop_the_other_envs_depth_refresh():
-  # evaluate.make_run ends each env's episode at its first done. Env 0 tipped over at the first step
+  # rollouts.make_run ends each env's episode at its first done. Env 0 tipped over at the first step
   # must not stop the batch's 20 Hz depth clock, which BatchedDepthWrapper reads from env 0.
-  from mjx_setup import evaluate
+  from mjx_setup.sim import rollouts
   env = E.make(terrain="gaps", depth="external")
   pitched = jnp.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])   # 90 degrees nose down
 
@@ -418,7 +421,7 @@ def test_an_ended_episode_does_not_stop_the_other_envs_depth_refresh():
                       first_depth_sum=jnp.where(start, depth_sum, state.info["first_depth_sum"]))
     return jnp.zeros((2, 12)), state
 
-  run = evaluate.make_run(env, act, episodes=2, horizon=12,
+  run = rollouts.make_run(env, act, episodes=2, horizon=12,
                           info={"depth_sum": jnp.zeros(2), "first_depth_sum": jnp.zeros(2)})
   key = jax.random.PRNGKey(5)
   untouched, seen_untouched = run(jnp.array([False, False]), key)

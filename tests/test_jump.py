@@ -7,55 +7,57 @@ import numpy as np
 import pytest
 
 from mjx_setup import artifacts
-from mjx_setup import assist
-from mjx_setup import curriculum
-from mjx_setup import jump_reference
-from mjx_setup import oracle
-from mjx_setup import reference
-from mjx_setup import rewards
-from mjx_setup import robot
-from mjx_setup import robot_state
-from mjx_setup import terrain as terrain_lib
-from mjx_setup import training
+from mjx_setup.sim import assist
+from mjx_setup.sim import keyframes
+from mjx_setup.sim import oracle
+from mjx_setup.sim import reference
+from mjx_setup.sim import rewards
+from mjx_setup.sim import robot
+from mjx_setup.sim import robot_state
+from mjx_setup.sim import terrain as terrain_lib
+from mjx_setup.training import config as training_config
+from mjx_setup.training import curriculum
 
-JUMP = jump_reference.default_params()
+JUMP = reference.motion_params("jump")
+MOTION = reference.motion(JUMP)
+KEYS = artifacts.get("jump").motion
 
 
 def test_jump_motion_passes_its_keyframes_with_both_legs_together():
-  assert reference.motion(JUMP) is jump_reference
+  assert isinstance(MOTION, keyframes.KeyframeMotion) and MOTION.keyframes is KEYS
+  assert reference.motion(JUMP) is MOTION   # one motion object per name
   assert reference.motion(reference.default_params()) is reference
   hip, knee, ankle = (robot.JOINTS.index(f"right_{j}") for j in ("hip_y", "knee", "ankle_y"))
-  for t, h, k, a, z, v in zip(jump_reference.KEY_TIMES, jump_reference.KEY_HIP,
-                              jump_reference.KEY_KNEE, jump_reference.KEY_ANKLE,
-                              jump_reference.KEY_BASE_HEIGHT, jump_reference.KEY_BASE_SPEED):
-    q = np.asarray(jump_reference.joint_targets(jnp.asarray(t / JUMP.duration), JUMP))
+  for t, h, k, a, z, v in zip(KEYS.times, KEYS.hip, KEYS.knee, KEYS.ankle, KEYS.base_height,
+                              KEYS.base_speed):
+    q = np.asarray(MOTION.joint_targets(jnp.asarray(t / JUMP.duration), JUMP))
     np.testing.assert_allclose(q[:6], q[6:])                        # a two-footed jump
     assert q[hip] == pytest.approx(h, abs=1e-5) and q[knee] == pytest.approx(k, abs=1e-5)
     assert q[ankle] == pytest.approx(a - (h + k), abs=1e-5)   # ankle_y: sole parallel, + offset
-    height, speed = jump_reference.base_targets(jnp.asarray(t / JUMP.duration), JUMP)
+    height, speed = MOTION.base_targets(jnp.asarray(t / JUMP.duration), JUMP)
     assert float(height) == pytest.approx(z, abs=1e-5) and float(speed) == pytest.approx(v, abs=1e-5)
   # The clock runs from the take-over and stops at 1 (standing), ignoring the swing flags.
-  assert float(jump_reference.advance(0.99, 0.1, JUMP, True, jnp.array([1.0, 0.0]))) == 1.0
-  assert float(jump_reference.advance(0.0, 0.16, JUMP)) == pytest.approx(0.1)
+  assert float(MOTION.advance(0.99, 0.1, JUMP, True, jnp.array([1.0, 0.0]))) == 1.0
+  assert float(MOTION.advance(0.0, 0.16, JUMP)) == pytest.approx(0.1)
   # time_scale slows the clock, not the keyframes: a jump twice as slow passes the same poses.
-  slow = jump_reference.default_params()
+  slow = reference.motion_params("jump")
   slow.time_scale = 2.0
-  assert float(jump_reference.advance(0.0, 0.16, slow)) == pytest.approx(0.05)
+  assert float(MOTION.advance(0.0, 0.16, slow)) == pytest.approx(0.05)
   for phase in (0.3, 0.5, 1.0):
-    np.testing.assert_allclose(jump_reference.joint_targets(jnp.asarray(phase), slow),
-                               jump_reference.joint_targets(jnp.asarray(phase), JUMP))
-    np.testing.assert_allclose(jump_reference.base_targets(jnp.asarray(phase), slow),
-                               jump_reference.base_targets(jnp.asarray(phase), JUMP))
+    np.testing.assert_allclose(MOTION.joint_targets(jnp.asarray(phase), slow),
+                               MOTION.joint_targets(jnp.asarray(phase), JUMP))
+    np.testing.assert_allclose(MOTION.base_targets(jnp.asarray(phase), slow),
+                               MOTION.base_targets(jnp.asarray(phase), JUMP))
   with pytest.raises(ValueError, match="'hop'"):
     reference.motion(ml_collections.ConfigDict(dict(motion="hop")))
 
 
 def _jump_reward(z=None, vx=None, tau_theta=False, fell=False):
-  p = rewards.jump_params()
+  p = rewards.get("jump")[1]()
   phase = jnp.asarray(0.5)
-  ref_height, ref_speed = jump_reference.base_targets(phase, JUMP)
+  ref_height, ref_speed = MOTION.base_targets(phase, JUMP)
   state = np.zeros(robot_state.STATE_SIZE, np.float32)
-  ref = np.asarray(jump_reference.joint_targets(phase, JUMP))
+  ref = np.asarray(MOTION.joint_targets(phase, JUMP))
   state[robot_state.SLICES["joint_pos"]] = ref
   state[robot_state.SLICES["lin_vel"]] = [float(ref_speed) if vx is None else vx, 0.0, 0.0]
   dt = 1 / 60
@@ -64,11 +66,11 @@ def _jump_reward(z=None, vx=None, tau_theta=False, fell=False):
       base_x=jnp.asarray(1.0 * dt), prev_base_x=jnp.asarray(0.0), dt=dt, fell=jnp.asarray(fell),
       ref_joints=jnp.asarray(ref), base_z=ref_height if z is None else jnp.asarray(z),
       ref_height=ref_height, ref_speed=ref_speed, tau_theta=jnp.asarray(tau_theta))
-  return rewards.jump(inputs, p)
+  return rewards.expert_motion(inputs, p)
 
 
 def test_jump_reward_terms():
-  p = rewards.jump_params()
+  p = rewards.get("jump")[1]()
   total, terms = _jump_reward()
   assert set(terms) == {"pose", "base_height", "velocity", "forward", "upright", "alive", "landed",
                         "effort", "lateral"}
@@ -79,13 +81,13 @@ def test_jump_reward_terms():
   assert float(total) == pytest.approx(sum(float(v) for v in terms.values()))
   _, low = _jump_reward(z=0.5)            # stayed on the ground through the flight
   assert float(low["base_height"]) < 0.05 * p.base_height
-  _, short = _jump_reward(z=float(jump_reference.base_targets(jnp.asarray(0.5), JUMP)[0]) - 0.27)
+  _, short = _jump_reward(z=float(MOTION.base_targets(jnp.asarray(0.5), JUMP)[0]) - 0.27)
   assert float(short["base_height"]) > 0.3 * p.base_height   # still pays for a higher flight
   _, landed = _jump_reward(tau_theta=True)
   assert float(landed["landed"]) == p.landed
   _, fell = _jump_reward(fell=True)
   assert float(fell["alive"]) == 0.0
-  assert rewards.get("jump")[0] is rewards.jump
+  assert rewards.get("jump")[0] is rewards.expert_motion
 
 
 def _terrain(types, starts, ends):
@@ -144,26 +146,27 @@ def test_curriculum_moves_one_level_per_finished_episode_by_stage():
 
 
 def test_target_run_config_and_its_eval_env():
-  cfg = training.run_config("target", "jump")
+  cfg = training_config.run_config("target", "jump")
   assert cfg.env.success == "tau_theta" and cfg.env.reference.motion == "jump"
-  assert cfg.env.actuation.mode == training.run_config("walk").env.actuation.mode   # one action space
+  assert cfg.env.actuation.mode == training_config.run_config("walk").env.actuation.mode   # one action space
   assert curriculum.active(cfg.env)
-  judged = training.eval_env_config(cfg.env)
+  judged = training_config.eval_env_config(cfg.env)
   assert judged.difficulty == 1.0 and judged.assist.level == 0.0 and not curriculum.active(judged)
   with pytest.raises(ValueError, match="'stairs'"):
-    training.run_config("target", "stairs")
+    training_config.run_config("target", "stairs")
   with pytest.raises(ValueError, match="'fly'"):
-    training.run_config("fly")
+    training_config.run_config("fly")
 
 
 def test_assisted_expert_jump_clears_the_full_block_and_the_curriculum_raises_it():
   """Under full assistance the zero action (the PD-tracked expert jump) clears the block, lands and
   settles; the success moves stage 1 on, and the next episode's terrain carries the higher block."""
-  from mjx_setup import env as env_lib
-  cfg = training.run_config("target", "jump")
+  from mjx_setup.sim import env as env_lib
+  from mjx_setup.training import ppo as training_ppo
+  cfg = training_config.run_config("target", "jump")
   cfg.env.depth = "off"
   cfg.env.curriculum.difficulty = 0.9
-  env = env_lib.wrap(env_lib.BipedEnv(cfg.env), episode_length=150)
+  env = training_ppo.wrap(env_lib.BipedEnv(cfg.env), episode_length=150)
   state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
   assert np.allclose(np.asarray(state.pipeline_state.terrain.heights.max(axis=(1, 2))), 0.45)
 
@@ -188,16 +191,20 @@ def test_assisted_expert_jump_clears_the_full_block_and_the_curriculum_raises_it
   np.testing.assert_allclose(np.asarray(restored.heights.max(axis=(1, 2))), 0.5, atol=1e-6)
 
 
-def test_jump_design_search_vector_and_cma_es():
-  """The keyframe search (jump_design.py): its vector round-trips jump_reference's keyframes, and
-  its CMA-ES finds the top of a shifted, scaled quadratic."""
-  from mjx_setup import jump_design
-  times, hip, knee, ankle = jump_design.keyframes(jump_design.initial_vector())
-  for got, want in ((times, jump_reference.KEY_TIMES), (hip, jump_reference.KEY_HIP),
-                    (knee, jump_reference.KEY_KNEE), (ankle, jump_reference.KEY_ANKLE)):
+def test_keyframe_search_vector_and_cma_es():
+  """The keyframe search (scripts/keyframe_search.py): its vector round-trips the jump's keyframes,
+  and its CMA-ES finds the top of a shifted, scaled quadratic."""
+  import importlib.util
+  import pathlib
+  path = pathlib.Path(__file__).parents[1] / "scripts" / "keyframe_search.py"
+  spec = importlib.util.spec_from_file_location("keyframe_search", path)
+  search = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(search)
+  times, hip, knee, ankle = search.keyframes(search.initial_vector())
+  for got, want in ((times, KEYS.times), (hip, KEYS.hip), (knee, KEYS.knee), (ankle, KEYS.ankle)):
     np.testing.assert_allclose(got, want, atol=1e-9)
   top = np.array([0.5, -1.0, 2.0, 0.0, 1.5])
-  es = jump_design.CMAES(np.zeros(5), 0.5, popsize=12, seed=0)
+  es = search.CMAES(np.zeros(5), 0.5, popsize=12, seed=0)
   for _ in range(120):
     x = es.ask()
     es.tell(-np.sum(((x - top) * np.array([1.0, 2.0, 4.0, 1.0, 0.5])) ** 2, axis=1))

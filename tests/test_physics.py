@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from mjx_setup import robot
-from mjx_setup import terrain as T
+from mjx_setup.sim import robot
+from mjx_setup.sim import terrain as T
 
 G = T.SINGLE_GRID
 STEPS = 90                       # 0.75 s at 120 Hz

@@ -2,9 +2,9 @@
 import numpy as np
 from PIL import Image
 
-from mjx_setup import render
-from mjx_setup import robot
-from mjx_setup import terrain as terrain_lib
+from mjx_setup.sim import render
+from mjx_setup.sim import robot
+from mjx_setup.sim import terrain as terrain_lib
 
 
 def test_render_writes_robot_terrain_and_depth_pngs(tmp_path):

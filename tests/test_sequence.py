@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from mjx_setup import artifacts
-from mjx_setup import evaluate
-from mjx_setup import sequence
-from mjx_setup import system
-from mjx_setup import terrain as T
+from mjx_setup.evaluation import sequence
+from mjx_setup.policies import system_rollout
+from mjx_setup.sim import rollouts
+from mjx_setup.sim import terrain as T
 
 # 20 runs: the walk falls at its first artifact without policies after ~4.5 s; at the 300th step
 # 5 runs are left, and a level of 14 packs them (with the 8 picture candidates) for the last second.
@@ -19,17 +19,17 @@ EPISODES, HORIZON, LEVEL = 20, 360, 14
 def with_setup_row():
   setup, env, serving = sequence.load(artifacts.NAMES, with_setup=True)
   setup = setup._replace(sampled=())   # the mean of every role: packing then changes nothing
-  rollout = lambda: system.make_rollout(env, setup.apply_fn, setup.distribution, EPISODES, HORIZON,
+  rollout = lambda: system_rollout.make_rollout(env, setup.apply_fn, setup.distribution, EPISODES, HORIZON,
                                         setup.sampled, table=setup.table)
-  levels = evaluate.BATCH_LEVELS
+  levels = rollouts.BATCH_LEVELS
   try:
-    evaluate.BATCH_LEVELS = (LEVEL,)
+    rollouts.BATCH_LEVELS = (LEVEL,)
     packed = rollout()
     first = packed(setup.policies, jax.random.PRNGKey(5))
-    evaluate.BATCH_LEVELS = (10 ** 6,)   # no level below the batch: one batch throughout
+    rollouts.BATCH_LEVELS = (10 ** 6,)   # no level below the batch: one batch throughout
     whole = rollout()(setup.policies, jax.random.PRNGKey(5))
   finally:
-    evaluate.BATCH_LEVELS = levels
+    rollouts.BATCH_LEVELS = levels
   return setup, env, serving, first, whole, packed
 
 
@@ -60,7 +60,7 @@ def test_packing_the_running_episodes_keeps_every_outcome(with_setup_row):
   assert rollout.timing["compile_seconds"] > 0.0
   assert rollout.timing["batch_sizes"] == [EPISODES, LEVEL]   # it did pack, once
   # Runs that ended before the packing are the same to the bit: their outcomes were scattered back.
-  before = whole.steps <= 5 * evaluate.CHUNK
+  before = whole.steps <= 5 * rollouts.CHUNK
   assert before.sum() >= EPISODES // 2
   for field in ("success", "fell", "steps", "end_x", "end_y", "max_x", "distance"):
     np.testing.assert_array_equal(getattr(packed, field)[before], getattr(whole, field)[before],

@@ -7,15 +7,21 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from brax.training.acme import running_statistics
+from brax.training.agents.ppo import losses as brax_losses
 
-from mjx_setup import checkpoints
-from mjx_setup import controller
-from mjx_setup import networks
-from mjx_setup import results
-from mjx_setup import setup_ppo
-from mjx_setup import setup_rewards
-from mjx_setup import start_states
-from mjx_setup import training
+from mjx_setup.evaluation import results
+from mjx_setup.policies import checkpoints
+from mjx_setup.policies import controller
+from mjx_setup.policies import networks
+from mjx_setup.policies import saved
+from mjx_setup.policies import setup as setup_lib
+from mjx_setup.sim import start_states
+from mjx_setup.training import config as training_config
+from mjx_setup.training import ppo as training_ppo
+from mjx_setup.training import setup_config
+from mjx_setup.training import setup_losses
+from mjx_setup.training import setup_ppo
+from mjx_setup.training import setup_rewards
 
 OBS_SIZE = {"state": (51,), "pixels/depth": (48, 48, 1)}
 
@@ -24,7 +30,7 @@ def tiny_nets():
   setup = networks.make_ppo_networks(OBS_SIZE, 12, running_statistics.normalize,
                                      policy_hidden_layer_sizes=(16,), value_hidden_layer_sizes=(16,),
                                      switch_output=True)
-  return setup_ppo.Networks(setup, None)
+  return setup_lib.Networks(setup, None)
 
 
 def random_obs(key, batch):
@@ -46,8 +52,8 @@ def walk_params():
 def test_setup_policy_starts_as_the_walk_policy_and_does_not_switch(walk_params):
   plain, walk = walk_params
   nets = tiny_nets()
-  cfg = setup_ppo.run_config("jump")
-  normalizer, policy, _ = setup_ppo.initial_params(cfg, nets, walk, jax.random.PRNGKey(2))
+  cfg = setup_config.run_config("jump")
+  normalizer, policy, _ = setup_lib.initial_params(cfg, nets, walk, jax.random.PRNGKey(2))
   obs = random_obs(jax.random.PRNGKey(3), (32,))
   dist = nets.setup.parametric_action_distribution
   walk_out = plain.policy_network.apply(walk[0], walk[1], obs)
@@ -57,7 +63,7 @@ def test_setup_policy_starts_as_the_walk_policy_and_does_not_switch(walk_params)
   np.testing.assert_allclose(np.asarray(jax.nn.sigmoid(setup_out[:, -1])), cfg.init_switch_prob, rtol=1e-4)
   assert np.all(np.asarray(setup_out[:, -1]) < 0.0)   # its mean: tau_phi never fires
   cfg.init = "random"   # --no-init: other actions, the same switch output
-  _, fresh, _ = setup_ppo.initial_params(cfg, nets, walk, jax.random.PRNGKey(2))
+  _, fresh, _ = setup_lib.initial_params(cfg, nets, walk, jax.random.PRNGKey(2))
   fresh_out = nets.setup.policy_network.apply(normalizer, fresh, obs)
   assert not np.allclose(np.asarray(fresh_out[:, :-1]), np.asarray(setup_out[:, :-1]))
   np.testing.assert_allclose(np.asarray(fresh_out[:, -1]), np.asarray(setup_out[:, -1]), rtol=1e-6)
@@ -68,10 +74,10 @@ def test_gait_control_adds_an_action_that_starts_at_the_walk_gait(walk_params):
   setup = networks.make_ppo_networks(OBS_SIZE, 13, running_statistics.normalize,
                                      policy_hidden_layer_sizes=(16,), value_hidden_layer_sizes=(16,),
                                      switch_output=True)
-  nets = setup_ppo.Networks(setup, None)
-  cfg = setup_ppo.run_config("jump")
+  nets = setup_lib.Networks(setup, None)
+  cfg = setup_config.run_config("jump")
   cfg.gait_control = True
-  normalizer, policy, _ = setup_ppo.initial_params(cfg, nets, walk, jax.random.PRNGKey(2))
+  normalizer, policy, _ = setup_lib.initial_params(cfg, nets, walk, jax.random.PRNGKey(2))
   obs = random_obs(jax.random.PRNGKey(3), (32,))
   dist = setup.parametric_action_distribution
   out = setup.policy_network.apply(normalizer, policy, obs)
@@ -84,7 +90,7 @@ def test_gait_control_adds_an_action_that_starts_at_the_walk_gait(walk_params):
   scale = jax.nn.softplus(out[:, 25]) + networks.MIN_STD
   np.testing.assert_allclose(np.asarray(scale), 0.3, rtol=1e-5)
   # The frozen walk (and target) policies get the same columns, so the three roles stack.
-  frozen = (walk[0], setup_ppo.frozen_outputs(cfg, walk[1]))
+  frozen = (walk[0], setup_lib.frozen_outputs(cfg, walk[1]))
   stacked = controller.stack(frozen, (normalizer, policy), frozen)
   outputs = controller.role_outputs(setup.policy_network.apply, stacked, obs)
   np.testing.assert_array_equal(np.asarray(dist.mode(outputs[controller.DEFAULT, :, :-1])), np.asarray(mode))
@@ -94,7 +100,7 @@ def initial_setup_policy(walk_params):
   """Tiny setup networks, their initial (normalizer, policy params) from the walk policy, and a
   batch of 32 observations."""
   nets = tiny_nets()
-  normalizer, policy, _ = setup_ppo.initial_params(setup_ppo.run_config("jump"), nets,
+  normalizer, policy, _ = setup_lib.initial_params(setup_config.run_config("jump"), nets,
                                                    walk_params[1], jax.random.PRNGKey(2))
   return nets, normalizer, policy, random_obs(jax.random.PRNGKey(3), (32,))
 
@@ -106,11 +112,11 @@ def test_reset_switch_prob_keeps_the_torques_and_sets_a_constant_switch_probabil
   trained = networks.with_output_layer(policy, layer["kernel"].at[:, -1].set(1.0), layer["bias"])
   apply = lambda params: nets.setup.policy_network.apply(normalizer, params, obs)
   assert np.ptp(np.asarray(apply(trained)[:, -1])) > 0.1
-  reset = setup_ppo.with_switch_prob(trained, 0.03)
+  reset = setup_lib.with_switch_prob(trained, 0.03)
   np.testing.assert_array_equal(np.asarray(apply(reset)[:, :-1]), np.asarray(apply(trained)[:, :-1]))
   np.testing.assert_allclose(np.asarray(jax.nn.sigmoid(apply(reset)[:, -1])), 0.03, rtol=1e-4)
   with pytest.raises(ValueError, match="0.7"):
-    setup_ppo.with_switch_prob(trained, 0.7)
+    setup_lib.with_switch_prob(trained, 0.7)
 
 
 def test_reset_action_std_sets_the_torques_noise_and_keeps_their_mean_and_the_switch(walk_params):
@@ -119,7 +125,7 @@ def test_reset_action_std_sets_the_torques_noise_and_keeps_their_mean_and_the_sw
   layer = networks.output_layer(policy)
   trained = networks.with_output_layer(policy, layer["kernel"] + 0.5, layer["bias"])
   apply = lambda params: np.asarray(nets.setup.policy_network.apply(normalizer, params, obs))
-  before, after = apply(trained), apply(training.with_action_std(trained, 0.1, trailing_outputs=1))
+  before, after = apply(trained), apply(training_ppo.with_action_std(trained, 0.1, trailing_outputs=1))
   torques = (before.shape[-1] - 1) // 2
   np.testing.assert_array_equal(after[:, :torques], before[:, :torques])   # the means
   np.testing.assert_array_equal(after[:, -1], before[:, -1])               # the switch logit
@@ -135,7 +141,7 @@ def test_the_default_config_is_the_shipped_runs_setting():
   import pathlib
   shipped = json.loads((pathlib.Path(__file__).parents[1] / "assets" / "policies" / "setup_jump"
                         / "config.json").read_text())
-  default = json.loads(setup_ppo.run_config("jump").to_json())
+  default = json.loads(setup_config.run_config("jump").to_json())
   for key in ("learning_rate", "num_timesteps"):
     del shipped["ppo"][key], default["ppo"][key]
   assert (shipped.pop("start_x_from"), default.pop("start_x_from")) == ("feet", "base")
@@ -239,7 +245,7 @@ def hand_made_batch(key):
   switch_mask = np.zeros((n, t), np.float32)
   switch_mask[0, 5] = 1.0
   obs = random_obs(k_obs, (n, t))
-  return setup_ppo.Batch(
+  return setup_losses.Batch(
       obs=obs, raw_action=jax.random.normal(k_raw, (n, t, 12)), log_prob=jnp.full((n, t), -10.0),
       reward=jnp.linspace(0.1, 1.2, n * t).reshape(n, t), termination=jnp.zeros((n, t)),
       truncation=jnp.asarray(1.0 - mask), mask=jnp.asarray(mask), last_obs=random_obs(k_last, (n,)),
@@ -251,10 +257,10 @@ def hand_made_batch(key):
 def test_masked_loss_ignores_steps_the_setup_policy_did_not_decide(walk_params):
   _, walk = walk_params
   nets = tiny_nets()
-  cfg = setup_ppo.run_config("jump")
-  normalizer, policy, value = setup_ppo.initial_params(cfg, nets, walk, jax.random.PRNGKey(4))
-  params = setup_ppo.brax_losses.PPONetworkParams(policy=policy, value=value)
-  grad = jax.jit(jax.grad(lambda p, b: setup_ppo.loss(p, normalizer, b, jax.random.PRNGKey(5),
+  cfg = setup_config.run_config("jump")
+  normalizer, policy, value = setup_lib.initial_params(cfg, nets, walk, jax.random.PRNGKey(4))
+  params = brax_losses.PPONetworkParams(policy=policy, value=value)
+  grad = jax.jit(jax.grad(lambda p, b: setup_losses.loss(p, normalizer, b, jax.random.PRNGKey(5),
                                                       nets.setup, cfg, 0.99)[0]))
   batch = hand_made_batch(jax.random.PRNGKey(6))
   base = grad(params, batch)
@@ -281,16 +287,16 @@ def test_masked_loss_ignores_steps_the_setup_policy_did_not_decide(walk_params):
 
 
 def tiny_policy_checkpoint(path, kind):
-  cfg = training.run_config(kind, None if kind == "walk" else "jump")
+  cfg = training_config.run_config(kind, None if kind == "walk" else "jump")
   cfg.env.depth = "off"
   cfg.ppo.policy_hidden, cfg.ppo.value_hidden = (16,), (16,)
-  checkpoints.save(path, training.initial_params(cfg),
+  checkpoints.save(path, saved.initial_params(cfg),
                    dict(config=cfg.to_dict(), env_steps=0, wall_clock_s=0.0, git_revision="test"))
   return path
 
 
 def tiny_setup_config(tmp):
-  cfg = setup_ppo.run_config("jump")
+  cfg = setup_config.run_config("jump")
   cfg.walk_checkpoint = str(tiny_policy_checkpoint(tmp / "walk", "walk"))
   cfg.target_checkpoint = str(tiny_policy_checkpoint(tmp / "target", "target"))
   p = cfg.ppo
@@ -302,9 +308,9 @@ def tiny_setup_config(tmp):
 
 
 def test_setup_training_runs_past_the_goal_and_evaluation_ends_there(tmp_path):
-  from mjx_setup import system
+  from mjx_setup.policies import system
   cfg = tiny_setup_config(tmp_path)
-  _, _, walk_cfg, target_cfg, _ = setup_ppo.load_frozen(cfg)
+  _, _, walk_cfg, target_cfg, _ = setup_lib.load_frozen(cfg)
   assert system.env_config(walk_cfg, target_cfg).end_on_success
   assert not setup_ppo.training_env_config(cfg, walk_cfg, target_cfg).end_on_success
   cfg.ppo.end_on_goal = True
@@ -313,47 +319,47 @@ def test_setup_training_runs_past_the_goal_and_evaluation_ends_there(tmp_path):
   cfg.start_states, cfg.start_states_share = "a.npz,b.npz", 0.5
   trained_in = setup_ppo.training_env_config(cfg, walk_cfg, target_cfg)
   assert (trained_in.start_states, trained_in.start_states_share) == ("a.npz,b.npz", 0.5)
-  assert setup_ppo.system_env_config(cfg, walk_cfg, target_cfg).get("start_states_share", 0.0) == 0.0
+  assert setup_lib.system_env_config(cfg, walk_cfg, target_cfg).get("start_states_share", 0.0) == 0.0
   cfg.start_x_focus, cfg.start_x_focus_share = (0.0, 0.4), 0.3
   trained_in = setup_ppo.training_env_config(cfg, walk_cfg, target_cfg)
   assert (tuple(trained_in.start_x_focus), trained_in.start_x_focus_share) == ((0.0, 0.4), 0.3)
-  assert setup_ppo.system_env_config(cfg, walk_cfg, target_cfg).get("start_x_focus_share", 0.0) == 0.0
+  assert setup_lib.system_env_config(cfg, walk_cfg, target_cfg).get("start_x_focus_share", 0.0) == 0.0
   # The gait action and what it scales reach both envs (training and evaluation act alike).
   cfg.gait_control, cfg.gait_scales = True, "swing_and_residual"
   for env_cfg in (setup_ppo.training_env_config(cfg, walk_cfg, target_cfg),
-                  setup_ppo.system_env_config(cfg, walk_cfg, target_cfg)):
+                  setup_lib.system_env_config(cfg, walk_cfg, target_cfg)):
     assert (env_cfg.gait_amplitude_action, env_cfg.gait_action_scales) == (True, "swing_and_residual")
   # So does the walk's heading hold after the hand-back (off by default, as the walk run's).
-  assert not setup_ppo.system_env_config(cfg, walk_cfg, target_cfg).heading_hold.stance
+  assert not setup_lib.system_env_config(cfg, walk_cfg, target_cfg).heading_hold.stance
   cfg.heading_hold = (0.2, 0.1)
   for env_cfg in (setup_ppo.training_env_config(cfg, walk_cfg, target_cfg),
-                  setup_ppo.system_env_config(cfg, walk_cfg, target_cfg)):
+                  setup_lib.system_env_config(cfg, walk_cfg, target_cfg)):
     assert env_cfg.heading_hold.to_dict() == dict(stance=0.2, swing=0.1, from_handback=True)
   cfg.heading_hold = (0.2, -0.1)
   with pytest.raises(ValueError, match=r"heading_hold .* got \(0.2, -0.1\)"):
-    setup_ppo.check_config(cfg)
+    setup_config.check_config(cfg)
   cfg.heading_hold = (0.0, 0.0)
   # And what the start distance measures (the base's x, as the shipped run, unless set).
-  assert setup_ppo.system_env_config(cfg, walk_cfg, target_cfg).start_x_from == "base"
+  assert setup_lib.system_env_config(cfg, walk_cfg, target_cfg).start_x_from == "base"
   cfg.start_x_from = "feet"
   for env_cfg in (setup_ppo.training_env_config(cfg, walk_cfg, target_cfg),
-                  setup_ppo.system_env_config(cfg, walk_cfg, target_cfg)):
+                  setup_lib.system_env_config(cfg, walk_cfg, target_cfg)):
     assert env_cfg.start_x_from == "feet"
-  assert setup_ppo.system_env_config(cfg, walk_cfg, target_cfg, start_x_from="base").start_x_from == "base"
+  assert setup_lib.system_env_config(cfg, walk_cfg, target_cfg, start_x_from="base").start_x_from == "base"
   cfg.start_x_from = "toes"
   with pytest.raises(ValueError, match="start_x_from must be one of .* got 'toes'"):
-    setup_ppo.check_config(cfg)
+    setup_config.check_config(cfg)
   cfg.start_x_from = "base"
   cfg.gait_scales = "stride"
   with pytest.raises(ValueError, match="'stride'"):
-    setup_ppo.check_config(cfg)
+    setup_config.check_config(cfg)
   cfg.gait_control, cfg.gait_scales = False, "swing_and_residual"
   with pytest.raises(ValueError, match="needs gait_control"):
-    setup_ppo.check_config(cfg)
+    setup_config.check_config(cfg)
   cfg.gait_scales = "swing"
   cfg.reward.extend_until = "never"
   with pytest.raises(ValueError, match="'never'"):
-    setup_ppo.check_config(cfg)
+    setup_config.check_config(cfg)
 
 
 @pytest.fixture(scope="module")
@@ -444,7 +450,7 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
 
 def test_eval_export_writes_every_role_and_each_matches_jax(setup_run, capsys):
   import eval as eval_cli
-  from mjx_setup import export
+  from mjx_setup.policies import export
   _, out, _, tmp = setup_run
   assert eval_cli.main(["export", "--checkpoint", str(out / "latest"), "--out", str(tmp / "exported"),
                         "--json"]) == 0

@@ -8,18 +8,20 @@ import numpy as np
 import pytest
 from brax.training.acme import running_statistics
 
-from mjx_setup import controller
-from mjx_setup import env as env_lib
-from mjx_setup import networks
-from mjx_setup import oracle
-from mjx_setup import reference
-from mjx_setup import system
-from mjx_setup import training
+from mjx_setup.policies import controller
+from mjx_setup.policies import networks
+from mjx_setup.policies import system
+from mjx_setup.policies import system_rollout
+from mjx_setup.sim import env as env_lib
+from mjx_setup.sim import oracle
+from mjx_setup.sim import reference
+from mjx_setup.sim import rollouts
+from mjx_setup.training import config as training_config
 
 
 @pytest.fixture(scope="module")
 def no_setup_system():
-  cfg = system.env_config(training.run_config("walk"), training.run_config("target", "jump"))
+  cfg = system.env_config(training_config.run_config("walk"), training_config.run_config("target", "jump"))
   cfg.depth = "off"
   env = env_lib.BipedEnv(cfg)
   nets = networks.make_ppo_networks(env.observation_size, env.action_size,
@@ -35,25 +37,25 @@ def no_setup_system():
       (normalizer, controller.with_switch_output(target, system.ALWAYS_SWITCH_LOGIT)),
       (normalizer, controller.with_switch_output(target)))
   setup = system.Setup(policies, nets.policy_network.apply, nets.parametric_action_distribution)
-  result, info = system.rollout(env, setup, jax.random.PRNGKey(0), episodes=8, horizon=30)
-  starts = jax.jit(jax.vmap(env.reset))(system.evaluate.start_keys(jax.random.PRNGKey(0), 8))
+  result, info = system_rollout.rollout(env, setup, jax.random.PRNGKey(0), episodes=8, horizon=30)
+  starts = jax.jit(jax.vmap(env.reset))(rollouts.start_keys(jax.random.PRNGKey(0), 8))
   return env, result, info, starts, setup
 
 
 def test_system_env_is_the_walk_env_on_the_target_terrain():
-  cfg = system.env_config(training.run_config("walk"), training.run_config("target", "jump"))
+  cfg = system.env_config(training_config.run_config("walk"), training_config.run_config("target", "jump"))
   assert cfg.terrain == "jump" and cfg.success == "goal" and cfg.start_x == (0.0, 2.2)
   assert cfg.reference.motion == "walk" and cfg.target_reference.motion == "jump"
   # A walk policy fine-tuned from snapshots and on focused starts: the system keeps the paper's.
-  fine_tuned = training.run_config("walk")
+  fine_tuned = training_config.run_config("walk")
   fine_tuned.env.start_states, fine_tuned.env.start_states_share = "handback.npz", 0.5
   fine_tuned.env.start_x_focus, fine_tuned.env.start_x_focus_share = (0.0, 0.4), 0.3
-  cfg = system.env_config(fine_tuned, training.run_config("target", "jump"))
+  cfg = system.env_config(fine_tuned, training_config.run_config("target", "jump"))
   assert (cfg.start_states, cfg.start_states_share, cfg.start_x_focus_share) == ("", 0.0, 0.0)
-  torque = training.run_config("target", "jump")
+  torque = training_config.run_config("target", "jump")
   torque.env.actuation.mode = "torque"
   with pytest.raises(ValueError, match="one action space"):
-    system.env_config(training.run_config("walk"), torque)
+    system.env_config(training_config.run_config("walk"), torque)
 
 
 def test_no_setup_hands_to_the_target_exactly_at_detection(no_setup_system):
@@ -85,13 +87,13 @@ def test_the_acting_role_picks_the_expert_motion(no_setup_system):
   # The system marks which envs follow the target's motion: the target role of the jump's pair.
   table = system.single_table(env.config)
   assert table.own_motion == (True,) and table.hands_back == (True,)
-  from mjx_setup import jump_reference
+  target_motion = reference.motion(env.config.target_reference)
   np.testing.assert_allclose(np.asarray(jump_joints),
-                             np.asarray(jump_reference.joint_targets(phase, env.config.target_reference)))
+                             np.asarray(target_motion.joint_targets(phase, env.config.target_reference)))
 
 
 def test_td_errors_score_the_masked_steps_of_each_episode(no_setup_system):
-  from mjx_setup import value_check
+  from mjx_setup.evaluation import value_check
   env, result, _, _, setup = no_setup_system
   everything = lambda s: jnp.ones(s.done.shape, bool)
   # With V = 0 the TD error is the reward: one per step each episode ran, at the reward's scale.
@@ -100,7 +102,7 @@ def test_td_errors_score_the_masked_steps_of_each_episode(no_setup_system):
                              jax.random.PRNGKey(0), 8, 30, system.initial_info(8))
   assert td.size == result.steps.sum()
   assert np.all(np.isfinite(td)) and np.abs(td).max() < 5.0   # per-step jump reward scale
-  from mjx_setup import setup_rewards
+  from mjx_setup.training import setup_rewards
   np.testing.assert_allclose(setup_rewards.awtv_weight(jnp.array([0.0, 1.0, 3.0])),
                              [1.0, 0.85, 0.0], atol=1e-6)
 
@@ -124,7 +126,7 @@ def test_target_hands_back_at_tau_theta_only_once_its_motion_has_run(no_setup_sy
 
 
 def test_td_error_bootstraps_on_every_step_but_a_fall():
-  from mjx_setup import value_check
+  from mjx_setup.evaluation import value_check
   # A success ends an evaluation episode but not a training one, so only a fall cuts V(s_t+1).
   td = value_check.td_error(reward=jnp.ones(3), value=jnp.full(3, 10.0), next_value=jnp.full(3, 10.0),
                             fell=jnp.array([0.0, 1.0, 0.0]), gamma=0.9)
@@ -158,7 +160,7 @@ def test_sampling_the_switch_alone_keeps_every_roles_mean_torques(no_setup_syste
 
 
 def test_native_c_replay_runs_the_roles_and_hands_over_at_detection(no_setup_system):
-  from mjx_setup import replay
+  from mjx_setup.evaluation import replay
   env, result, info, starts, setup = no_setup_system
   roles = replay.system_roles(setup, 4, system.single_table(env.config), sample_switch=False)
   # The exported entries give the JAX outputs (the roles' NumPy forward, as in C).

@@ -4,9 +4,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_setup import artifacts, oracle
+from mjx_setup import artifacts
 from mjx_setup.artifacts import gaps, hurdles, stairs, stones
-from mjx_setup import terrain as T
+from mjx_setup.sim import oracle
+from mjx_setup.sim import terrain as T
 
 G = T.SINGLE_GRID
 JUMP, GAPS, HURDLES, STAIRS, STONES = (artifacts.get(n).code for n in artifacts.NAMES)

@@ -13,14 +13,18 @@ import jax
 import numpy as np
 import pytest
 
-from mjx_setup import checkpoints
-from mjx_setup import evaluate
-from mjx_setup import system
-from mjx_setup import training
+from mjx_setup.policies import checkpoints
+from mjx_setup.policies import saved
+from mjx_setup.policies import system_rollout
+from mjx_setup.sim import env as env_lib
+from mjx_setup.sim import rollouts
+from mjx_setup.training import config as training_config
+from mjx_setup.training import logs as training_logs
+from mjx_setup.training import ppo as training_ppo
 
 
 def tiny_config():
-  cfg = training.run_config("target", "jump")   # depth stays "external": batched depth
+  cfg = training_config.run_config("target", "jump")   # depth stays "external": batched depth
   p = cfg.ppo
   p.num_timesteps, p.num_envs, p.num_eval_envs, p.episode_length = 320, 8, 4, 40
   p.batch_size, p.num_minibatches, p.unroll_length, p.num_updates_per_batch = 8, 2, 5, 1
@@ -34,14 +38,14 @@ def tiny_config():
 def run(tmp_path_factory):
   out = tmp_path_factory.mktemp("target_jump")
   cfg = tiny_config()
-  training.train(cfg, out, progress=True)
+  training_ppo.train(cfg, out, progress=True)
   first = checkpoints.read_manifest(out / "latest")
   return cfg, out, first
 
 
 def test_run_writes_logs_curve_and_checkpoint(run):
   cfg, out, manifest = run
-  assert manifest["env_steps"] == training.planned_steps(320, cfg.ppo) == 320
+  assert manifest["env_steps"] == training_ppo.planned_steps(320, cfg.ppo) == 320
   assert manifest["seed"] == 0
   assert manifest["config"]["ppo"]["num_envs"] == 8 and manifest["git_revision"]
   assert (out / "metrics.csv").read_text().splitlines()[0].startswith("step,wall_s")
@@ -61,7 +65,7 @@ def test_run_writes_logs_curve_and_checkpoint(run):
   assert any(float(r["episode/difficulty_per_step"]) <= 0.2 + 1e-6 for r in training_rows
              if r.get("episode/difficulty_per_step"))
   assert (out / "learning_curve.png").stat().st_size > 1000
-  best = checkpoints.read_manifest(out / training.BEST)   # the evaluated params, not the step-0 ones
+  best = checkpoints.read_manifest(out / saved.BEST)   # the evaluated params, not the step-0 ones
   assert best["env_steps"] == best["metrics_env_steps"] == 320
   assert "eval/episode_success" in best["metrics"]
   assert any((out / "tb").iterdir())
@@ -69,14 +73,14 @@ def test_run_writes_logs_curve_and_checkpoint(run):
 
 def test_csv_rows_keep_their_columns_when_keys_change(tmp_path):
   path = tmp_path / "m.csv"
-  training.append_csv(path, {"step": 0, "a": 1.0})
-  training.append_csv(path, {"step": 1, "b": 2.0, "a": 3.0})
-  training.append_csv(path, {"step": 2, "b": 4.0})
+  training_logs.append_csv(path, {"step": 0, "a": 1.0})
+  training_logs.append_csv(path, {"step": 1, "b": 2.0, "a": 3.0})
+  training_logs.append_csv(path, {"step": 2, "b": 4.0})
   with path.open() as f:
     rows = list(csv.DictReader(f))
   assert [(r["step"], r["a"], r["b"]) for r in rows] == [("0", "1.0", ""), ("1", "3.0", "2.0"),
                                                          ("2", "", "4.0")]
-  training.truncate_csv(path, 1)
+  training_logs.truncate_csv(path, 1)
   with path.open() as f:
     assert [r["step"] for r in csv.DictReader(f)] == ["0", "1"]
 
@@ -86,12 +90,12 @@ def test_resume_continues_the_step_count(run):
   cfg = cfg.copy_and_resolve_references()
   cfg.ppo.num_timesteps = first["env_steps"] + 320
   with pytest.raises(FileExistsError, match="--resume"):
-    training.train(cfg, out, progress=False)
-  training.train(cfg, out, resume=True, progress=False)
+    training_ppo.train(cfg, out, progress=False)
+  training_ppo.train(cfg, out, resume=True, progress=False)
   second = checkpoints.read_manifest(out / "latest")
   assert second["env_steps"] >= first["env_steps"] + 320
   assert second["wall_clock_s"] > first["wall_clock_s"]
-  params = checkpoints.load(out / "latest", like=training.initial_params(cfg))
+  params = checkpoints.load(out / "latest", like=saved.initial_params(cfg))
   assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(params))
   rows = (out / "metrics.csv").read_text().splitlines()[1:]
   steps = [int(float(r.split(",")[0])) for r in rows]
@@ -102,7 +106,7 @@ def test_restored_params_have_the_fresh_params_types(run):
   # Same shapes, dtypes and weak types: a Python scalar restored as an array (the normalizer's
   # std_eps) would change the signature of every jitted function that takes the params.
   cfg, out, _ = run
-  fresh = training.initial_params(cfg)
+  fresh = saved.initial_params(cfg)
   restored = checkpoints.load(out / "latest", like=fresh)
   assert jax.tree.structure(restored) == jax.tree.structure(fresh)
   assert jax.tree.leaves(jax.tree.map(jax.typeof, restored)) == \
@@ -111,9 +115,9 @@ def test_restored_params_have_the_fresh_params_types(run):
 
 def test_eval_runs_the_checkpoint_in_one_batch(run):
   cfg, out, _ = run
-  policy, loaded_cfg, _ = training.load_policy(out / "latest")
-  env = training.env_lib.BipedEnv(loaded_cfg.env)
-  episodes = evaluate.rollout(env, policy, jax.random.PRNGKey(0), episodes=6, horizon=30)
+  policy, loaded_cfg, _ = saved.load_policy(out / "latest")
+  env = env_lib.BipedEnv(loaded_cfg.env)
+  episodes = rollouts.rollout(env, policy, jax.random.PRNGKey(0), episodes=6, horizon=30)
   summary = episodes.summary()
   assert summary["episodes"] == 6 and 0.0 <= summary["distance"] <= 100.0
   assert episodes.steps.max() <= 30
@@ -124,7 +128,7 @@ def test_eval_runs_the_checkpoint_in_one_batch(run):
   assert shown == (int(np.argmax(episodes.success)) if episodes.success.any()
                    else int(np.argmax(episodes.max_x)))
   assert len(episodes.trajectory) == max(int(episodes.steps[shown]), 1)
-  starts = jax.jit(jax.vmap(env.reset))(evaluate.start_keys(jax.random.PRNGKey(0), 6))
+  starts = jax.jit(jax.vmap(env.reset))(rollouts.start_keys(jax.random.PRNGKey(0), 6))
   assert abs(episodes.trajectory[0, 0] - float(starts.pipeline_state.start_x[shown])) < 0.05
   state = jax.jit(env.reset)(jax.random.PRNGKey(0))   # the trained policy acts on the obs dict
   action = policy(jax.tree.map(lambda a: a[None], state.obs), jax.random.PRNGKey(1))
@@ -137,21 +141,21 @@ def test_eval_runs_the_checkpoint_in_one_batch(run):
 def test_resume_keeps_curriculum_levels_only_where_the_curriculum_moves_them():
   logged = {"episode/assist_per_step": 0.2, "episode/difficulty_per_step": 0.7,
             "episode/push_per_step": 0.8}
-  cfg = training.run_config("target", "jump").env
+  cfg = training_config.run_config("target", "jump").env
   cfg.assist.level, cfg.curriculum.difficulty, cfg.curriculum.push = 1.0, 0.2, 0.0
-  training.resume_curriculum(cfg, logged)
+  training_ppo.resume_curriculum(cfg, logged)
   assert (cfg.assist.level, cfg.curriculum.difficulty, cfg.curriculum.push) == (0.2, 0.7, 0.8)
   # Steps 0: the levels are fixed by the config, whatever was logged.
   cfg.assist.level = cfg.assist.success_step = cfg.assist.failure_step = 0.0
   cfg.curriculum.push = cfg.curriculum.push_step = 0.0
   cfg.curriculum.difficulty, cfg.curriculum.difficulty_step = 0.5, 0.0
-  training.resume_curriculum(cfg, logged)
+  training_ppo.resume_curriculum(cfg, logged)
   assert (cfg.assist.level, cfg.curriculum.difficulty, cfg.curriculum.push) == (0.0, 0.5, 0.0)
 
 
 def test_failed_runs_are_placed_by_where_the_base_ended():
   n = 4
-  episodes = evaluate.Episodes(
+  episodes = rollouts.Episodes(
       success=np.array([True, False, False, False]), distance=np.ones(n), fell=np.ones(n, bool),
       steps=np.ones(n, int), speed=np.ones(n), artifact_x=np.full(n, 1.0),
       artifact_end_x=np.full(n, 1.3), end_x=np.array([5.0, 0.5, 1.1, 2.0]), start_x=np.zeros(n),
@@ -160,7 +164,7 @@ def test_failed_runs_are_placed_by_where_the_base_ended():
   # the success (ended at 5 m) is in none of them; one failure each before, over and past
   assert episodes.failed_where() == {"before": 25.0, "over": 25.0, "past": 25.0}
   # Of the two runs the target handed back to walk, one (the success) made it: 25% failed after.
-  summary = system.switch_summary(episodes, {"switch_x": np.array([-0.8, -0.9, np.nan, -1.0]),
+  summary = system_rollout.switch_summary(episodes, {"switch_x": np.array([-0.8, -0.9, np.nan, -1.0]),
                                              "returned": np.array([True, False, False, True])})
   assert (summary["returned_to_walk"], summary["failed_after_handback"]) == (50.0, 25.0)
   assert (summary["switched"], summary["mean_switch_x"]) == (75.0, -0.9)
@@ -178,7 +182,7 @@ def test_missing_corrupt_and_mismatched_checkpoints_are_named(run, tmp_path):
   wider = cfg.copy_and_resolve_references()
   wider.ppo.policy_hidden = (32,)
   with pytest.raises(checkpoints.CheckpointError, match=r"latest/params: policy/params/MLP_0/hidden_0/\w+ has shape \(16,\), the config expects \(32,\)"):
-    checkpoints.load(out / "latest", like=training.initial_params(wider))
+    checkpoints.load(out / "latest", like=saved.initial_params(wider))
 
 
 def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
@@ -189,7 +193,7 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
   # A child process writes a big checkpoint over `target` and is killed -9 mid-write.
   script = textwrap.dedent(f"""
       import numpy as np, os, sys
-      from mjx_setup import checkpoints
+      from mjx_setup.policies import checkpoints
       big = {{"w": np.zeros((4000, 4000), np.float32)}}
       print("writing", flush=True)
       for _ in range(100):
@@ -218,9 +222,9 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
     (["eval.py", "walk", "--start-x-from", "feet"], "--start-x-from goes with single, not walk"),
     (["train.py", "setup", "--terrain", "jump", "--heading-hold", "-0.1", "0", "--print-config"],
      "heading_hold must be (stance, swing) gains >= 0, got (-0.1, 0.0)"),
-    (["-m", "mjx_setup.export", "--checkpoint", "no/such/dir", "--out", "/tmp/x"],
+    (["-m", "mjx_setup.policies.export", "--checkpoint", "no/such/dir", "--out", "/tmp/x"],
      "no checkpoint at no/such/dir"),
-    (["-m", "mjx_setup.replay", "--policy", "no/such.npz"], "exported policy not found: no/such.npz"),
+    (["-m", "mjx_setup.evaluation.replay", "--policy", "no/such.npz"], "exported policy not found: no/such.npz"),
     (["eval.py", "single", "--terrain", "gaps"], "unknown terrain 'gaps' for single"),
     (["eval.py", "target", "--backend", "c"], "--backend c is built for walk and single, not yet for target"),
     (["eval.py", "sequence", "--without", "ramps"], "unknown artifact 'ramps' in --without"),

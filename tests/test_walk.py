@@ -4,15 +4,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_setup import actuation
-from mjx_setup import assist
-from mjx_setup import evaluate
-from mjx_setup import export
-from mjx_setup import networks
-from mjx_setup import reference
-from mjx_setup import rewards
-from mjx_setup import robot
-from mjx_setup import robot_state
+from mjx_setup.policies import export
+from mjx_setup.policies import networks
+from mjx_setup.sim import actuation
+from mjx_setup.sim import assist
+from mjx_setup.sim import reference
+from mjx_setup.sim import rewards
+from mjx_setup.sim import robot
+from mjx_setup.sim import robot_state
+from mjx_setup.sim import rollouts
 
 REF = reference.default_params()
 
@@ -146,7 +146,7 @@ def test_export_numpy_and_onnx_match_jax(policy_and_inputs, tmp_path):
 def test_a_setup_policys_switch_logit_exports_beside_its_actions(policy_and_inputs, tmp_path):
   ort = pytest.importorskip("onnxruntime")
   import onnx
-  from mjx_setup import controller
+  from mjx_setup.policies import controller
   _, normalizer, params, obs = policy_and_inputs
   # A switch column that reads the features (not the constant one a fresh setup policy has).
   with_switch = controller.with_switch_output(params, logit=0.3)
@@ -224,8 +224,9 @@ def test_heading_hold_turns_the_stance_hip_back_and_points_the_swing_foot():
 @pytest.fixture(scope="module")
 def flat_env():
   """The walk policy's actuation: PD offsets from the expert motion (zero action = follow it)."""
-  from mjx_setup import env as env_lib
-  config = env_lib.default_config()
+  from mjx_setup.sim import env as env_lib
+  from mjx_setup.sim import env_config as env_config_lib
+  config = env_config_lib.default_config()
   config.actuation.mode = "pd_residual"
   return env_lib.make(config, terrain="flat", depth="off")
 
@@ -233,12 +234,12 @@ def flat_env():
 @pytest.fixture(scope="module")
 def zero_torque_rollout(flat_env):
   """x travelled and first fall step of 4 envs under zero actions, at an assistance level."""
-  from mjx_setup import env as env_lib
-  venv = env_lib.brax_training.VmapWrapper(flat_env)
+  from mjx_setup.sim import env as env_lib
+  venv = env_lib.vmapped(flat_env)
 
   @jax.jit
   def rollout(level):
-    state = venv.reset(evaluate.start_keys(jax.random.PRNGKey(0), 4))
+    state = venv.reset(rollouts.start_keys(jax.random.PRNGKey(0), 4))
     state.info["assist"] = jnp.full((4,), level)
 
     def body(s, _):
@@ -265,7 +266,7 @@ def test_full_assistance_carries_the_expert_motion_the_open_loop_one_falls(zero_
 
 
 def test_native_c_replay_falls_where_mjx_falls(flat_env, zero_torque_rollout):
-  from mjx_setup import replay
+  from mjx_setup.evaluation import replay
   _, mjx_fall = zero_torque_rollout(0.0)
   result, switches = replay.replay(flat_env, lambda state, depth: np.zeros((1, 12)),
                                    jax.random.PRNGKey(0), episodes=4, horizon=240)
@@ -281,7 +282,7 @@ def test_native_c_replay_falls_where_mjx_falls(flat_env, zero_torque_rollout):
 
 def test_native_c_observation_matches_mjx_at_reset(flat_env):
   import mujoco
-  from mjx_setup import replay
+  from mjx_setup.evaluation import replay
   env = replay.env_lib.make(terrain="jump", depth="inline")   # an artifact in view
   state = jax.jit(env.reset)(jax.random.PRNGKey(3))
   sim = state.pipeline_state
@@ -300,9 +301,9 @@ def test_native_c_observation_matches_mjx_at_reset(flat_env):
 
 
 def test_resetting_the_action_std_keeps_the_mean(policy_and_inputs):
-  from mjx_setup import training
+  from mjx_setup.training import ppo as training_ppo
   nets, normalizer, params, obs = policy_and_inputs
   before = nets.policy_network.apply(normalizer, params, obs)
-  after = nets.policy_network.apply(normalizer, training.with_action_std(params, 0.3), obs)
+  after = nets.policy_network.apply(normalizer, training_ppo.with_action_std(params, 0.3), obs)
   np.testing.assert_allclose(np.asarray(after[:, :12]), np.asarray(before[:, :12]), rtol=1e-6)
   np.testing.assert_allclose(np.asarray(jax.nn.softplus(after[:, 12:]) + 0.001), 0.3, rtol=1e-5)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 import pkgutil
 
-from mjx_setup.artifacts.base import Artifact, DETECTION_DISTANCE, box  # noqa: F401
+from mjx_setup.artifacts.base import Artifact, DETECTION_DISTANCE, Keyframes, box  # noqa: F401
 
 
 def _discover() -> tuple:

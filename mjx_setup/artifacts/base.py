@@ -2,9 +2,12 @@
 
 An artifact file defines `ARTIFACT = Artifact(...)`: its terrain (a height profile starting at
 x = 0 for a difficulty d in [0, 1], and its documented dimensions), how the switching system
-treats it (the oracle's detection distance, whether its target hands back to the walk), and the
-paper's numbers for it. Profiles are pure jax functions of (key, d, x, y, grid), so a terrain of
-any artifact is made inside jit and selected by type with a gather.
+treats it (the oracle's detection distance, whether its target hands back to the walk), how its
+target policy trains (its expert motion, reward weights and run config), and the paper's numbers
+for it. Profiles are pure jax functions of (key, d, x, y, grid), so a terrain of any artifact is
+made inside jit and selected by type with a gather.
+
+This package imports nothing else of mjx_setup: the simulation, training and evaluation read it.
 """
 from __future__ import annotations
 
@@ -21,6 +24,20 @@ DETECTION_DISTANCE = 1.5
 def box(x, lo, hi):
   """1 where lo <= x < hi: the cells whose vertex lies on the artifact."""
   return ((x >= lo) & (x < hi)).astype(jnp.float32)
+
+
+@dataclasses.dataclass(frozen=True)
+class Keyframes:
+  """An expert motion through keyframes, interpolated linearly (sim/keyframes.py plays it): both
+  legs together (hip_x, hip_z, ankle_x at 0; the ankle keeps the sole parallel to the ground plus
+  `ankle`), and the base trajectory the reward and the assistance follow. Seconds from the target
+  policy's take-over; joint angles in rad (hip_y < 0: thigh forward)."""
+  times: tuple
+  hip: tuple
+  knee: tuple
+  ankle: tuple
+  base_height: tuple          # m, torso frame above the start ground (not the terrain under it)
+  base_speed: tuple           # m/s forward
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,3 +61,9 @@ class Artifact:
   # distance %), "setup": (...)}, "sequence_failures": {"all": (without setup, with setup),
   # "without_jump": (...)}}.
   paper: Optional[dict] = None
+  # Its target policy, where one is trained for it (else None): the expert motion it follows, its
+  # reward as (a term function of sim/rewards.py, {weight: value}), and its run config as nested
+  # overrides of the walk-free default (training/config.py run_config "target").
+  motion: Optional[Keyframes] = None
+  reward: Optional[tuple] = None
+  target: Optional[dict] = None
