@@ -41,7 +41,7 @@ shipped target alone, else by the walk (named in the output). Prints success and
 failures by artifact and on flat ground, and who served each artifact, beside the paper's; writes
 sequence_<set>.md/.json/.png to --out; the last stdout line is {"runs": N, "artifacts": [...],
 "with_setup": {"success", "distance", "failures", "roles"}, "without_setup": {...}, "seconds":
-{"compile", "run"}}.
+{"compile", "run"}}. --backend c replays both rows in native MuJoCo C (files named *_native_c).
 """
 from __future__ import annotations
 
@@ -125,9 +125,9 @@ def parse_args(argv=None):
                  help="single, with --save-states: keep only each run's switch state (the target's "
                       "first) and the K steps before it, instead of every Nth setup-policy step")
   p.add_argument("--backend", choices=("mjx", "c"), default="mjx",
-                 help="walk, single: mjx (one jitted batch, default) or c: the same starts in native "
-                      "MuJoCo C (mj_step, mj_multiRay depth, over both cores) with every role "
-                      "exported to NumPy; the same JSON keys")
+                 help="walk, target, single, sequence: mjx (jitted batches, default) or c: the "
+                      "same starts in native MuJoCo C (mj_step, mj_multiRay depth, over both cores) "
+                      "with every role exported to NumPy; the same JSON keys")
   p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
   return p.parse_args(argv)
 
@@ -161,8 +161,8 @@ def main(argv=None):
   if args.kind in ("target", "single", "export") and args.terrain not in training_config.TARGET_TERRAINS:
     raise ValueError(f"unknown terrain {args.terrain!r} for {args.kind} (one of: "
                      f"{', '.join(training_config.TARGET_TERRAINS)})")
-  if args.backend == "c" and args.kind not in ("walk", "single"):
-    raise ValueError(f"--backend c is built for walk and single, not yet for {args.kind}")
+  if args.backend == "c" and args.kind not in ("walk", "target", "single"):
+    raise ValueError(f"--backend c is built for walk, target and single, not yet for {args.kind}")
   if args.kind == "single":
     return single(args)
   if args.kind == "export":
@@ -292,15 +292,16 @@ def sequence_eval(args):
   from mjx_setup import artifacts
   from mjx_setup.evaluation import sequence
   from mjx_setup.policies import system
+  import time
+  from mjx_setup import paths
   from mjx_setup.policies import system_rollout
   for flag, value in (("--terrain", args.terrain), ("--checkpoint", args.checkpoint),
                       ("--target-checkpoint", args.target_checkpoint), ("--start-x-from", args.start_x_from),
                       ("--save-states", args.save_states), ("--gif", args.gif), ("--strip", args.strip)):
     if value is not None:
       raise ValueError(f"{flag} does not go with sequence")
-  if args.stochastic or args.value_check or args.assist or args.record or args.backend != "mjx":
-    raise ValueError("--stochastic, --value-check, --assist, --record and --backend c do not go "
-                     "with sequence")
+  if args.stochastic or args.value_check or args.assist or args.record:
+    raise ValueError("--stochastic, --value-check, --assist and --record do not go with sequence")
   left_out = [n for n in args.without.split(",") if n]
   for name in left_out:
     if name not in artifacts.NAMES:
@@ -309,6 +310,8 @@ def sequence_eval(args):
   names = tuple(n for n in artifacts.NAMES if n not in left_out)
   roles = "switch" if args.sampled_roles is None else args.sampled_roles
   sampled = system.role_indices([r for r in roles.split(",") if r])
+  if args.backend == "c" and set(sampled) - {system.SWITCH}:
+    raise ValueError("--backend c runs the mean torques (the switch sampled or not)")
   key = jax.random.PRNGKey(args.seed)
   result = {"runs": args.episodes, "artifacts": list(names), "seed": args.seed}
   seconds = {"compile": 0.0, "run": 0.0}
@@ -324,15 +327,26 @@ def sequence_eval(args):
     print(f"{sequence.ROW_NAMES[row]}: " + ", ".join(f"{n}: {s.label()}" for n, s in serving.items()))
     if fallbacks:
       print(f"  no policies of their own, walked over by the walk policy: {', '.join(fallbacks)}")
-    rollout.compile(setup.policies, key)
-    with tqdm(total=horizon, unit="step", desc=f"{row} ({args.episodes} runs)", dynamic_ncols=True,
-              file=sys.stderr) as bar:
-      def progress(done, total, running):
-        bar.update(done - bar.n)
-        bar.set_postfix(running=running)
-      episodes, switches = rollout(setup.policies, key, progress)
-    # Compiling ahead of the run and for each packed batch, and the run without it.
-    compile_s, run_s = rollout.timing["compile_seconds"], rollout.timing["run_seconds"]
+    if args.backend == "c":
+      from mjx_setup.evaluation import replay
+      from mjx_setup.policies import saved
+      walk = args.walk_checkpoint or paths.shipped("walk")
+      c_roles = replay.system_roles(setup, int(saved.checkpoint_config(walk).ppo.depth_pool),
+                                    setup.table, bool(sampled))
+      t0 = time.time()
+      episodes, switches = replay.replay(env, c_roles, key, args.episodes, horizon,
+                                         replay.WORKERS, args.seed)
+      compile_s, run_s = 0.0, time.time() - t0   # (the C replay's per-process jit is in its run)
+    else:
+      rollout.compile(setup.policies, key)
+      with tqdm(total=horizon, unit="step", desc=f"{row} ({args.episodes} runs)", dynamic_ncols=True,
+                file=sys.stderr) as bar:
+        def progress(done, total, running):
+          bar.update(done - bar.n)
+          bar.set_postfix(running=running)
+        episodes, switches = rollout(setup.policies, key, progress)
+      # Compiling ahead of the run and for each packed batch, and the run without it.
+      compile_s, run_s = rollout.timing["compile_seconds"], rollout.timing["run_seconds"]
     seconds["compile"] = round(seconds["compile"] + compile_s, 1)
     seconds["run"] = round(seconds["run"] + run_s, 1)
     result[row] = sequence.summarise(episodes, switches, serving, env.grid)
@@ -344,8 +358,10 @@ def sequence_eval(args):
     if row == "with_setup":
       shown, grid = episodes, env.grid
   result.update(seconds=seconds, sampled_roles=[system.SAMPLED_NAMES[r] for r in sampled],
-                start=f"{sequence.START_BEFORE} m before the first artifact", engine=engine())
-  written = sequence.write(args.out or pathlib.Path("runs") / "eval", result, shown, grid)
+                start=f"{sequence.START_BEFORE} m before the first artifact", engine=engine(),
+                backend=args.backend)
+  written = sequence.write(args.out or pathlib.Path("runs") / "eval", result, shown, grid,
+                           "_native_c" if args.backend == "c" else "")
   print(written["md"].read_text(), end="")
   print(f"wrote {', '.join(str(p) for p in written.values())}")
   if args.json:

@@ -8,8 +8,8 @@
   python train.py setup --terrain jump --reward target_value --no-extended-reward --run-dir runs/ablation
 
 walk and target train on Brax's ppo.train; setup on Brax's PPO pieces (networks, GAE, loss terms,
-gradient update) in mjx_setup/setup_ppo.py, through the switching controller, with the walk and
-target policies frozen (--walk-checkpoint, --target-checkpoint).
+gradient update) in mjx_setup/training/setup_ppo.py, through the switching controller, with the
+walk and target policies frozen (--walk-checkpoint, --target-checkpoint).
 
 Writes to --run-dir: config.json, metrics.csv (evaluations), training.csv, tb/ (TensorBoard),
 learning_curve.png, latest/ (an orbax checkpoint of (normalizer, policy, value) with manifest.json:

@@ -35,6 +35,7 @@ def parse_args(argv=None):
   p.add_argument("--devices", type=int, nargs="+", default=[1, 2],
                  help="CPU device counts to compare, the first is the baseline")
   p.add_argument("--epochs", type=int, default=3, help="PPO epochs per setting; the last is timed (>= 2)")
+  p.add_argument("--timeout", type=int, default=1800, help="seconds a setting may take")
   p.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)   # internal: one setting
   return p.parse_args(argv)
 
@@ -153,7 +154,12 @@ def main(argv=None):
     cmd = [sys.executable, __file__, "--worker", str(n), "--kind", args.kind, "--epochs", str(args.epochs)]
     if args.terrain:
       cmd += ["--terrain", args.terrain]
-    out = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    try:
+      out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=args.timeout)
+    except subprocess.TimeoutExpired:
+      print(f"{n} device(s): no result within {args.timeout} s (hung or too slow)", flush=True)
+      settings.append({"devices": n, "ppo_env_steps_per_s": None, "timed_out_s": args.timeout})
+      continue
     if out.returncode:
       raise SystemExit(f"error: the {n}-device setting failed:\n{out.stderr[-3000:]}")
     result = json.loads(out.stdout.strip().splitlines()[-1])
@@ -163,9 +169,10 @@ def main(argv=None):
           f"{result['env_steps_per_s']:,.0f} | PPO {result['ppo_env_steps_per_s']:,.0f} env steps/s | "
           f"shares {result['share']} | PPO physics / C {result['ppo_physics_over_c']:.3f}", flush=True)
   base = settings[0]["ppo_env_steps_per_s"]
+  speedup = [round(s["ppo_env_steps_per_s"] / base, 3) if base and s["ppo_env_steps_per_s"] else None
+             for s in settings]
   print(json.dumps({"kind": args.kind, "terrain": args.terrain, "c_steps_per_s_1thread": round(c_rate, 1),
-                    "settings": settings,
-                    "speedup_over_first": [round(s["ppo_env_steps_per_s"] / base, 3) for s in settings]}))
+                    "settings": settings, "speedup_over_first": speedup}))
 
 
 if __name__ == "__main__":

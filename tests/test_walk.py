@@ -307,3 +307,29 @@ def test_resetting_the_action_std_keeps_the_mean(policy_and_inputs):
   after = nets.policy_network.apply(normalizer, training_ppo.with_action_std(params, 0.3), obs)
   np.testing.assert_allclose(np.asarray(after[:, :12]), np.asarray(before[:, :12]), rtol=1e-6)
   np.testing.assert_allclose(np.asarray(jax.nn.softplus(after[:, 12:]) + 0.001), 0.3, rtol=1e-5)
+
+
+def test_native_c_replay_ends_a_target_episode_at_tau_theta_as_mjx_does():
+  """A target's success rule in C: tau_theta (past the artifact, both feet down) held for
+  settle_steps control steps, its distance measured to the artifact's end. The shipped walk walks
+  over a flat (d = 0) block from 0.3-0.5 m before it and settles past it in both engines."""
+  from mjx_setup import paths
+  from mjx_setup.evaluation import replay
+  from mjx_setup.policies import saved
+  from mjx_setup.training import config as training_config
+  policy, cfg, _ = saved.load_policy(paths.shipped("walk"))
+  env = replay.env_lib.make(training_config.eval_env_config(cfg.env), terrain="jump",
+                            difficulty=0.0, success="tau_theta", depth="inline", start_x=(0.3, 0.5))
+  key = jax.random.PRNGKey(5)
+  in_mjx = rollouts.rollout(env, policy, key, episodes=4, horizon=600)
+  in_c, _ = replay.replay(env, export.NumpyPolicy.from_checkpoint(paths.shipped("walk")), key,
+                          episodes=4, horizon=600)
+  for run in (in_mjx, in_c):
+    # A run ends at a fall or at success; the walk may fall on the way (96% walk on in MJX).
+    assert (run.success | run.fell).all() and run.success.sum() >= 3, (run.success, run.fell)
+    # Success needs 30 steps with both feet down past the block, counted while walking on (a few
+    # per stride, in double support), and the distance is measured to the block's end.
+    assert (run.steps[run.success] > 4 * env.config.settle_steps).all(), run.steps
+    np.testing.assert_allclose(run.distance[run.success], 1.0)
+  both = in_mjx.success & in_c.success
+  np.testing.assert_allclose(in_c.steps[both], in_mjx.steps[both], rtol=0.25)

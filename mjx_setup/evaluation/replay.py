@@ -3,7 +3,8 @@
 No MJX in the loop: physics is `mujoco.mj_step` on the same MJCF and terrain, the depth image comes
 from `mujoco.mj_multiRay` (depth.reference_distances), contacts from MuJoCo C's `data.contact`.
 The starts are the MJX env's own (its jitted `reset`, same seed gives the same starts as
-`rollouts.rollout`), and an episode ends the same way: a fall, the goal, or the horizon.
+`rollouts.rollout`), and an episode ends the same way: a fall, success (the goal; a target
+policy's: tau_theta held for `settle_steps` control steps), or the horizon.
 
 A switching system replays too (`Roles`: one NumPy policy per stacked entry and the role table):
 each step every entry's outputs, the controller's step (controller.step, the same function MJX
@@ -127,10 +128,10 @@ def _functions(config_json: str, table: Optional[controller.RoleTable]):
       ref=[jax.jit(lambda phase, m=m, p=p: m.joint_targets(phase, p)) for m, p in motions],
       advance=[jax.jit(lambda phase, flipped, swing, m=m, p=p: m.advance(phase, env.dt, p, flipped,
                                                                          swing)) for m, p in motions])
+  f["tau_theta"] = jax.jit(lambda terrain, feet_x, contacts: oracle_lib.traversed(terrain, feet_x)
+                           & robot_state.both_feet_down(contacts))
   if table is not None:
     f["oracle"] = jax.jit(lambda terrain, x: oracle_lib.read(terrain, x, cfg.detection_distance))
-    f["tau_theta"] = jax.jit(lambda terrain, feet_x, contacts: oracle_lib.traversed(terrain, feet_x)
-                             & robot_state.both_feet_down(contacts))
     f["control"] = jax.jit(lambda *args: system.control_step(table, *args))
     f["entry"] = jax.jit(lambda info: controller.entry_of(table, info["role"], info["pair"])[0])
   return env, f
@@ -161,6 +162,10 @@ def _episode(sim, e, horizon, seed):
   depth = _depth(model, data, env)
   info = system.initial_info(1, env.slots)
   start_x, x_max, steps, done_fell, done_goal, trajectory = data.qpos[0], data.qpos[0], 0, False, False, []
+  # A target policy succeeds once tau_theta has held for settle_steps control steps (env config
+  # "tau_theta"; counted, not required in a row, as the env does), the others at the goal.
+  tau_success = cfg.get("success", "goal") == "tau_theta"
+  settled = 0
   while steps < horizon:
     if e == 0:
       trajectory.append(data.qpos.copy())
@@ -208,10 +213,16 @@ def _episode(sim, e, horizon, seed):
       depth = _depth(model, data, env)
     x_max = max(x_max, data.qpos[0])
     done_fell = bool(f["fell"](vec))
-    done_goal = data.qpos[0] >= sim.terrain.goal_x and not done_fell
+    if tau_success:
+      feet_x = data.geom_xpos[geoms, 0].astype(np.float32)
+      settled += int(bool(f["tau_theta"](terrain, feet_x, contacts)) and not done_fell)
+      done_goal = settled >= cfg.settle_steps
+    else:
+      done_goal = data.qpos[0] >= sim.terrain.goal_x and not done_fell
     if done_fell or done_goal:
       break
-  goal_x = sim.terrain.goal_x
+  # Distance is measured to the goal, or for a target policy to the artifact's end (as MJX's).
+  goal_x = sim.terrain.artifact_end[0] if tau_success else sim.terrain.goal_x
   switch_x = float(info["switch_x"][0])
   return dict(success=done_goal, fell=done_fell, steps=steps,
               distance=float(np.clip((x_max - start_x) / (goal_x - start_x), 0.0, 1.0)),

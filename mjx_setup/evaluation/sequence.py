@@ -224,7 +224,8 @@ def markdown(result: dict) -> str:
   """The sequence table beside the paper's, the failures by artifact, and who served each."""
   names, runs = result["artifacts"], result["runs"]
   paper = PAPER.get(key_set(names), {})
-  lines = [f"| {len(names)} artifacts, {runs} runs (seed {result['seed']}) | Success % | Distance % "
+  engine = ", native MuJoCo C" if result.get("backend") == "c" else ""
+  lines = [f"| {len(names)} artifacts, {runs} runs (seed {result['seed']}{engine}) | Success % | Distance % "
            "| paper Success % | paper Distance % |", "|---|---|---|---|---|"]
   for row in ROWS:
     r, (ps, pd) = result[row], paper.get(row, ("-", "-"))
@@ -283,10 +284,10 @@ def plot(result: dict, episodes, grid, path: pathlib.Path) -> pathlib.Path:
   return path
 
 
-def write(out: pathlib.Path, result: dict, episodes, grid) -> dict:
-  """sequence_<set>.md/.json/.png in `out`; returns their paths."""
+def write(out: pathlib.Path, result: dict, episodes, grid, suffix: str = "") -> dict:
+  """sequence_<set><suffix>.md/.json/.png in `out`; returns their paths."""
   out.mkdir(parents=True, exist_ok=True)
-  stem = f"sequence_{key_set(result['artifacts'])}"
+  stem = f"sequence_{key_set(result['artifacts'])}{suffix}"
   md, js = out / f"{stem}.md", out / f"{stem}.json"
   md.write_text(markdown(result))
   js.write_text(json.dumps(result, indent=2))
