@@ -162,7 +162,7 @@ def main(argv=None):
     raise ValueError(f"unknown terrain {args.terrain!r} for {args.kind} (one of: "
                      f"{', '.join(training_config.TARGET_TERRAINS)})")
   if args.backend == "c" and args.kind not in ("walk", "target", "single"):
-    raise ValueError(f"--backend c is built for walk, target and single, not yet for {args.kind}")
+    raise ValueError(f"--backend c is built for walk, target, single and sequence, not for {args.kind}")
   if args.kind == "single":
     return single(args)
   if args.kind == "export":

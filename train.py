@@ -49,6 +49,10 @@ def parse_args(argv=None):
   p.add_argument("--assist", type=float, default=None,
                  help="starting guided-assistance level in [0, 1] (default 1; 0 = none); it "
                       "fades per env as episodes succeed (curriculum stage 2)")
+  p.add_argument("--init-from", default=None, metavar="CHECKPOINT",
+                 help="walk, target: start a new run from this checkpoint's normalizer, policy and "
+                      "value (e.g. assets/policies/walk/best for a target); default: the run "
+                      "config's init_checkpoint, fresh networks if empty")
   p.add_argument("--reset-action-std", type=float, default=None,
                  help="with --resume: set the policy's exploration std (pre-tanh, every state) to "
                       "this value before continuing (setup: its torques; the switch is untouched)")
@@ -102,6 +106,9 @@ def setup_config(args):
     if getattr(args, flag) not in (None, False):
       raise ValueError(f"--{flag.replace('_', '-')} does not apply to setup (its env is the walk "
                        "policy's, with no curriculum)")
+  if args.init_from is not None:
+    raise ValueError("--init-from applies to walk and target; a setup policy starts from its walk "
+                     "checkpoint (--walk-checkpoint; --no-init for fresh networks)")
   cfg = setup_config.run_config(args.terrain)
   if args.config:
     training_config.merge_config(cfg, training_config.load_run_config_overrides(args.config))
@@ -171,6 +178,10 @@ def main(argv=None):
       cfg.ppo[key] = value
   if args.checkpoint_minutes is not None:
     cfg.checkpoint_minutes = args.checkpoint_minutes
+  if args.init_from is not None:
+    if args.resume:
+      raise ValueError("--init-from starts a new run; --resume continues one from its own checkpoint")
+    cfg.init_checkpoint = args.init_from
   if args.no_depth:
     cfg.env.depth = "off"
   if args.assist is not None:

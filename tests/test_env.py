@@ -456,6 +456,19 @@ def test_bad_config_is_named(overrides, match):
     E.make(**overrides)
 
 
+def test_a_non_finite_action_ends_the_run_as_a_fall_with_a_finite_state(env, fns):
+  state = fns["reset"](jax.random.PRNGKey(2))
+  good = fns["step"](state, jnp.zeros(env.action_size))
+  assert float(good.done) == 0.0 and float(good.metrics["fell"]) == 0.0
+  for bad in (jnp.nan, jnp.inf):
+    nxt = fns["step"](state, jnp.zeros(env.action_size).at[3].set(bad))
+    assert float(nxt.done) == 1.0 and float(nxt.metrics["fell"]) == 1.0
+    assert np.isfinite(np.asarray(nxt.obs["state"])).all()
+    # It stepped as a zero action would have.
+    np.testing.assert_allclose(np.asarray(nxt.pipeline_state.data.qpos),
+                               np.asarray(good.pipeline_state.data.qpos), atol=1e-6)
+
+
 def test_wrong_shapes_are_named(env, fns):
   seq = T.make_sequence(jax.random.PRNGKey(0), 1.0)
   with pytest.raises(ValueError, match=r"\(101, 741\).*\(101, 261\)"):

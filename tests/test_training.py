@@ -102,6 +102,25 @@ def test_resume_continues_the_step_count(run):
   assert steps == sorted(set(steps)) and steps[-1] >= second["env_steps"] - 1   # no repeated eval
 
 
+def test_a_warm_started_run_begins_from_the_checkpoints_params(run, tmp_path):
+  cfg, out, first = run
+  cfg = cfg.copy_and_resolve_references()
+  cfg.init_checkpoint = str(out / saved.BEST)
+  cfg.ppo.seed = 3
+  training_ppo.train(cfg, tmp_path / "warm", progress=False)
+  warm = checkpoints.read_manifest(tmp_path / "warm" / "latest")
+  source = checkpoints.read_manifest(out / saved.BEST)
+  assert warm["initialised_from"] == dict(checkpoint=str(out / saved.BEST),
+                                          env_steps=source["env_steps"],
+                                          git_revision=source["git_revision"])
+  assert warm["env_steps"] == first["env_steps"]   # its own count, from 0
+  # The observation normaliser carries the source's statistics on: its count is the source's
+  # plus this run's steps, where a fresh run's is this run's alone.
+  like = saved.initial_params(cfg)
+  count = lambda path: float(checkpoints.load(path, like=like)[0].count.to_numpy())
+  assert count(tmp_path / "warm" / "latest") > count(out / saved.BEST) + 0.9 * first["env_steps"]
+
+
 def test_restored_params_have_the_fresh_params_types(run):
   # Same shapes, dtypes and weak types: a Python scalar restored as an array (the normalizer's
   # std_eps) would change the signature of every jitted function that takes the params.
@@ -226,11 +245,14 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
      "no checkpoint at no/such/dir"),
     (["-m", "mjx_setup.evaluation.replay", "--policy", "no/such.npz"], "exported policy not found: no/such.npz"),
     (["eval.py", "single", "--terrain", "gaps"], "unknown terrain 'gaps' for single"),
-    (["eval.py", "target", "--backend", "c"], "--backend c is built for walk and single, not yet for target"),
+    (["eval.py", "export", "--backend", "c"], "--backend c is built for walk, target, single and sequence, not for export"),
     (["eval.py", "sequence", "--without", "ramps"], "unknown artifact 'ramps' in --without"),
     (["train.py", "walk", "--run-dir", "assets/policies/walk"],
      "assets/policies/walk already holds a run (latest, best, config.json); pass --resume"),
     (["train.py", "walk", "--resume", "--run-dir", "no/such/run"], "nothing to resume in no/such/run"),
+    (["train.py", "target", "--terrain", "jump", "--init-from", "no/such/ckpt", "--run-dir", "/tmp/none"],
+     "no checkpoint at no/such/ckpt"),
+    (["train.py", "setup", "--terrain", "jump", "--init-from", "x"], "--init-from applies to walk and target"),
 ])
 def test_cli_bad_input_is_one_line_not_a_traceback(args, message):
   root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -189,6 +189,9 @@ def _episode(sim, e, horizon, seed):
       entry = int(f["entry"](info))
       chosen = roles.policies[entry]
       action = np.tanh(outs[entry][:int(chosen.a["action_size"])])
+    broken = not np.isfinite(action).all()   # as the env: a zero action, and the run ends as a fall
+    if broken:
+      action = np.zeros_like(action)
     own = bool(info["own_motion"][0])
     motion = int(own)
     ref = np.asarray(f["ref"][motion](phase))
@@ -212,7 +215,7 @@ def _episode(sim, e, horizon, seed):
     if (steps * cfg.substeps) % env_config_lib.DEPTH_EVERY == 0:
       depth = _depth(model, data, env)
     x_max = max(x_max, data.qpos[0])
-    done_fell = bool(f["fell"](vec))
+    done_fell = bool(f["fell"](vec)) or broken
     if tau_success:
       feet_x = data.geom_xpos[geoms, 0].astype(np.float32)
       settled += int(bool(f["tau_theta"](terrain, feet_x, contacts)) and not done_fell)

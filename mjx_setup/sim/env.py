@@ -215,6 +215,10 @@ class BipedEnv(Env):
     if tuple(action.shape) != (self.action_size,):
       raise ValueError(f"action has shape {tuple(action.shape)}, expected ({self.action_size},)")
     sim: SimState = state.pipeline_state
+    # A non-finite action (a broken policy) ends the run as a fall, a counted failure; the physics
+    # steps with a zero action instead, so the state and the run's distance stay finite.
+    broken = ~jnp.all(jnp.isfinite(action))
+    action = jnp.where(broken, 0.0, action)
     # Guided curriculum: no assistance and no push unless a GuidedCurriculumWrapper set them.
     level = state.info.get("assist", jnp.zeros(()))
     push = state.info.get("push_force", jnp.zeros(3))
@@ -245,7 +249,7 @@ class BipedEnv(Env):
     new = sim.replace(data=data, contacts=contacts, swing=swing, phase=phase,
                       physics_steps=sim.physics_steps + self.config.substeps)
     vec = self.state_vector(new, sim.contacts)
-    fell = self.fell(vec)
+    fell = self.fell(vec) | broken
     tau_theta = self.tau_theta(new) & ~fell
     # Counted, not required in a row: a sole sphere's contact flickers on landing (and under PPO's
     # exploration noise), which would reset a run of consecutive steps over and over.

@@ -69,6 +69,9 @@ def run_config(kind: str = "walk", terrain: Optional[str] = None) -> ml_collecti
   ppo_cfg = ppo_config()
   cfg = ml_collections.ConfigDict(dict(
       kind=kind, terrain=env.terrain, env=env, ppo=ppo_cfg, checkpoint_minutes=10.0,
+      # A checkpoint of the same networks a new run starts from (its normalizer, policy and value),
+      # e.g. the shipped walk for a target; "": fresh networks.
+      init_checkpoint="",
       # First (deterministic, unassisted) Brax eval at or above this success rate is recorded in
       # the manifest as time_to_criterion: the walk's "time to walk" (95%), a target's 90%.
       success_criterion=0.95 if kind == "walk" else 0.9))

@@ -142,6 +142,10 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
     restore = checkpoints.load(latest, like=saved.initial_params(cfg, env))
     if reset_action_std is not None:
       restore = (restore[0], with_action_std(restore[1], reset_action_std), restore[2])
+  elif cfg.get("init_checkpoint"):
+    # A warm start (a target from the walk): that checkpoint's normalizer, policy and value, which
+    # must be this config's networks; its step count and optimizer state are not carried.
+    restore = checkpoints.load(cfg.init_checkpoint, like=saved.initial_params(cfg, env))
   remaining = int(cfg.ppo.num_timesteps) - start_step
   if remaining <= 0:
     raise ValueError(f"{latest} already has {start_step} >= num_timesteps={cfg.ppo.num_timesteps} steps")
@@ -155,6 +159,11 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
   t0 = time.time()
   best = out / saved.BEST
   revision = checkpoints.git_revision()   # the code this process runs (read once: commits may follow)
+  initialised_from = None
+  if cfg.get("init_checkpoint"):
+    source = checkpoints.read_manifest(cfg.init_checkpoint)
+    initialised_from = dict(checkpoint=str(cfg.init_checkpoint), env_steps=source.get("env_steps"),
+                            git_revision=source.get("git_revision"))
   last = dict(save=time.time(), step=0, metrics={}, metrics_step=None, training_metrics={}, params=None,
               time_to_criterion=(manifest.get("time_to_criterion") if resume else None),
               best=(checkpoints.read_manifest(best)["metrics"].get("eval/episode_success", -1.0)
@@ -168,7 +177,7 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
         # before its env_steps (this says which); `best`'s are its own.
         metrics_env_steps=last["metrics_step"],
         training_metrics=last["training_metrics"], time_to_criterion=last["time_to_criterion"],
-        git_revision=revision))
+        initialised_from=initialised_from, git_revision=revision))
     if where == latest:
       last["save"] = time.time()
 
