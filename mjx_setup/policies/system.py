@@ -1,14 +1,14 @@
 """The switching system: walk policy, setup policy and target policy on one terrain, per env
-(sequence.py builds the same system over several artifacts, with one pair of policies each).
+(evaluation/sequence.py builds the same system over several artifacts, one pair of policies each).
 
 `env_config` builds the system's env: the walk policy's env on the target's terrain at full
 difficulty, from the paper's start distribution (0-2.2 m before the artifact, measured from the
-base or from the feet: env.py's `start_x_from`), success = reaching
-the goal past it; the expert motion under the PD residual is the walk gait while the default or
-setup policy acts and the target's motion (its own clock, restarted at the switch) while the target
-acts. evaluation/system_rollout.py runs N episodes in one jitted batch, every step choosing each env's role with the
-controller (controller.py: oracle -> setup, tau_phi -> target, tau_theta -> default) and its
-action by masked selection over the stacked frozen policies.
+base or from the feet: env_config.py's `start_x_from`), success = reaching the goal past it; the
+expert motion under the PD residual is the walk gait while the default or setup policy acts and
+the target's motion (its own clock, restarted at the switch) while the target acts.
+`policy_act` is one control step of the system: each env's role chosen by the controller
+(controller.py: oracle -> setup, tau_phi -> target, tau_theta -> default) and its action by masked
+selection over the stacked frozen policies; system_rollout.py runs N episodes of it in one batch.
 
 "No Setup Policy" (the paper's baseline) is the same system whose setup slot holds the target
 policy with an always-switch output: at detection it hands straight to the target.

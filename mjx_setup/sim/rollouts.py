@@ -1,4 +1,5 @@
-"""Batched evaluation: N episodes in one jitted rollout from the env's start distribution.
+"""Batched episodes: N episodes from the env's start distribution under any `act` function, run in
+jitted chunks (packing the running ones into smaller batches); evaluation and setup training use it.
 
 Success % = episodes that succeeded as the env defines it (reached the terrain's goal without
 falling; for a target policy, tau_theta held); Distance % = the share of the start-to-goal length
