@@ -59,6 +59,12 @@ class Episodes(NamedTuple):
     return {"before": share(before), "over": share(~before & ~past), "past": share(past)}
 
 
+def where_rows(mask, x, y):
+  """Per env: x where `mask` (one bool per row of the leading axes), else y, for arrays of any
+  trailing shape (a batch's state leaves, observations, infos)."""
+  return jnp.where(mask.reshape(mask.shape + (1,) * (x.ndim - mask.ndim)), x, y)
+
+
 def start_keys(key: jax.Array, episodes: int) -> jax.Array:
   """The per-episode reset keys of `rollout(key, episodes)` (replays use them for the same starts)."""
   return jax.random.split(jax.random.split(key)[0], episodes)
@@ -128,8 +134,7 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
     # instead froze the batch's depth clock with it (BatchedDepthWrapper reads env 0's), and the
     # other envs' depth images stopped refreshing once env 0's episode was over.
     now = outcome(state)
-    end = jax.tree.map(lambda new, old: jnp.where(alive.reshape((-1,) + (1,) * (new.ndim - 1)),
-                                                  new, old), now, end)
+    end = jax.tree.map(functools.partial(where_rows, alive), now, end)
     carry = (state, alive & ~(state.done > 0), steps + alive,
              jnp.where(alive, jnp.maximum(x_max, now["x"]), x_max), end)
     return carry, (state.pipeline_state.data.qpos[:shown_from], recorded)

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import ml_collections
 from brax.envs.base import State, Wrapper
 
+from mjx_setup.sim import rollouts
 from mjx_setup.sim import terrain as terrain_lib
 
 FULL = 1.0 - 1e-6   # a difficulty this close to 1 is the full terrain (float steps of 0.1)
@@ -79,10 +80,6 @@ def next_levels(difficulty, assist, push, done, success, curriculum, assist_para
   return (jnp.where(done & stage1, new_difficulty, difficulty),
           jnp.where(done & stage2, new_assist, assist),
           jnp.where(done & stage3, new_push, push))
-
-
-def _where_rows(mask, x, y):
-  return jnp.where(mask.reshape(mask.shape + (1,) * (x.ndim - mask.ndim)), x, y)
 
 
 class GuidedCurriculumWrapper(Wrapper):
@@ -142,13 +139,14 @@ class GuidedCurriculumWrapper(Wrapper):
     left = jnp.where(done, 0, left)
     force = jnp.where(start[:, None], force, info["push_force"])
     info.update(assist=assist, difficulty=difficulty, push_level=push, push_left=left,
-                push_force=_where_rows(left > 0, force, jnp.zeros_like(force)), curriculum_rng=k_next)
+                push_force=rollouts.where_rows(left > 0, force, jnp.zeros_like(force)),
+                curriculum_rng=k_next)
     if c.difficulty_step > 0:
       first = info["first_pipeline_state"]
       changed = done & (difficulty != first.terrain.difficulty)
       terrain = jax.lax.cond(
           jnp.any(changed),
-          lambda: jax.tree.map(lambda new, old: _where_rows(changed, new, old),
+          lambda: jax.tree.map(lambda new, old: rollouts.where_rows(changed, new, old),
                                self._terrains(k_terrain, difficulty), first.terrain),
           lambda: first.terrain)
       info["first_pipeline_state"] = first.replace(terrain=terrain)

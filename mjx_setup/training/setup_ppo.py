@@ -52,6 +52,7 @@ from mjx_setup.policies import setup as setup_lib
 from mjx_setup.policies import system
 from mjx_setup.policies import system_rollout
 from mjx_setup.sim import env as env_lib
+from mjx_setup.sim import rollouts
 from mjx_setup.training import logs
 from mjx_setup.training import ppo as ppo_lib
 from mjx_setup.training import setup_rewards
@@ -107,8 +108,8 @@ def hold_back(pending: Pending, obs, switch_log_prob, decided, switched, step_re
   resumed = pending.waiting & decided
   total, waiting, completed = setup_rewards.extend(pending.reward, pending.waiting & ~resumed,
                                                    switched, step_reward, end, extended)
-  pick = lambda a, b: jnp.where(switched.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
-  held = Pending(obs=jax.tree.map(pick, obs, pending.obs),
+  switch_obs = jax.tree.map(functools.partial(rollouts.where_rows, switched), obs, pending.obs)
+  held = Pending(obs=switch_obs,
                  log_prob=jnp.where(switched, switch_log_prob, pending.log_prob),
                  reward=total, waiting=waiting)
   return (held, Completed(held.obs, held.log_prob, total, completed.astype(jnp.float32)),
@@ -192,8 +193,7 @@ def make_iteration(system_env: env_lib.BipedEnv, nets: setup_lib.Networks, cfg, 
       out.update(resume_obs=resumed.obs, resume_log_prob=resumed.log_prob,
                  resume_reward=resumed.reward, resume_mask=resumed.mask, resume_next_obs=state.obs)
     # Restart ended envs from this iteration's starts (roles back to walk).
-    pick = lambda on, a, b: jnp.where(on.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
-    restart = functools.partial(pick, end)
+    restart = functools.partial(rollouts.where_rows, end)
     nxt = nxt.replace(pipeline_state=jax.tree.map(restart, first.pipeline_state, nxt.pipeline_state),
                       obs=jax.tree.map(restart, first.obs, nxt.obs),
                       info={**nxt.info, **{k: restart(first.info[k], nxt.info[k]) for k in info_keys}})
