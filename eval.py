@@ -13,8 +13,10 @@ was trained with (for the jump: the target frozen at 95.27M env steps, the paper
 
 walk: the walk policy alone on flat ground; Success % = walked to the goal (10 m) without falling.
 target: a target policy alone from its own start distribution in front of the full artifact;
-Success % = tau_theta (artifact traversed, both feet down) held for the run's settle time.
-Distance % is the share of the start-to-goal length covered (for a target: to the artifact's end).
+Success % = its artifact file's rule: tau_theta (artifact traversed, both feet down) held for the
+run's settle time (the jump), or the goal 3 m past the artifact reached without falling (a walking
+target). Distance % is the share of the start-to-goal length covered (for a tau_theta target: to
+the artifact's end).
 With --walk-checkpoint, target also runs the paper's "No Setup Policy" row: from the paper's start
 distribution the walk policy acts until the oracle detects the artifact, then the target policy
 (back to walk at tau_theta); Success % = reached the goal past the artifact. --value-check measures

@@ -13,12 +13,12 @@ OBS_SIZE = {"state": (51,), "pixels/depth": (48, 48, 1)}
 
 D, S, T = C.DEFAULT, C.SETUP, C.TARGET
 JUMP_ONLY = C.RoleTable(artifacts=("jump",), codes=(1,), engages=(True,), hands_back=(True,),
-                        handback_phase=(1.0,), own_motion=(True,), entry=(0, 1, 2))
+                        handback_phase=(1.0,), motion=(1,), own_clock=(True,), entry=(0, 1, 2))
 # Jump (hands back), gaps (keeps control), stairs (no policies: the walk acts on it), hurdles.
 MANY = C.RoleTable(artifacts=("jump", "gaps", "stairs", "hurdles"), codes=(1, 2, 4, 3),
                    engages=(True, True, False, True), hands_back=(True, False, False, False),
-                   handback_phase=(1.0, 0.0, 0.0, 0.0), own_motion=(True, False, False, False),
-                   entry=(0, 1, 2, 3, 4, 0, 0, 5, 6))
+                   handback_phase=(1.0, 0.0, 0.0, 0.0), motion=(1, 0, 0, 0),
+                   own_clock=(True, False, False, False), entry=(0, 1, 2, 3, 4, 0, 0, 5, 6))
 
 
 def _step(table, cases, expected):

@@ -158,6 +158,30 @@ def test_target_run_config_and_its_eval_env():
     training_config.run_config("fly")
 
 
+def test_a_target_without_its_own_motion_walks_on_its_reshaped_gait(monkeypatch):
+  """A target whose artifact has no keyframes (hurdles) follows the walk's gait as its file
+  reshapes it, with the walk reward paced by that gait, warm-started from the shipped walk."""
+  import dataclasses
+  from mjx_setup import paths
+  from mjx_setup.artifacts import hurdles
+  cfg = training_config.run_config("target", "hurdles")
+  walk = training_config.run_config("walk")
+  assert cfg.env.reference.motion == "walk"
+  for key, value in cfg.env.reference.items():
+    assert value == hurdles.GAIT.get(key, walk.env.reference[key]), key
+  assert rewards.get("hurdles")[0] is rewards.walk
+  weights = cfg.env.reward.params
+  assert weights.speed == pytest.approx(reference.speed(cfg.env.reference))
+  assert {k: v for k, v in weights.items() if k != "speed"} == \
+      {k: v for k, v in rewards.walk_params().items() if k != "speed"}
+  assert paths.locate(cfg.init_checkpoint).is_dir()
+  # A weight the term does not have is named.
+  bad = dataclasses.replace(hurdles.ARTIFACT, reward=("walk", {"hop": 1.0}))
+  monkeypatch.setattr(rewards.artifacts, "get", lambda name: bad)
+  with pytest.raises(ValueError, match="'hop'"):
+    rewards.get("hurdles")
+
+
 def test_assisted_expert_jump_clears_the_full_block_and_the_curriculum_raises_it():
   """Under full assistance the zero action (the PD-tracked expert jump) clears the block, lands and
   settles; the success moves stage 1 on, and the next episode's terrain carries the higher block."""

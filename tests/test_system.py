@@ -45,7 +45,7 @@ def no_setup_system():
 def test_system_env_is_the_walk_env_on_the_target_terrain():
   cfg = system.env_config(training_config.run_config("walk"), training_config.run_config("target", "jump"))
   assert cfg.terrain == "jump" and cfg.success == "goal" and cfg.start_x == (0.0, 2.2)
-  assert cfg.reference.motion == "walk" and cfg.target_reference.motion == "jump"
+  assert cfg.reference.motion == "walk" and cfg.target_references.jump.motion == "jump"
   # A walk policy fine-tuned from snapshots and on focused starts: the system keeps the paper's.
   fine_tuned = training_config.run_config("walk")
   fine_tuned.env.start_states, fine_tuned.env.start_states_share = "handback.npz", 0.5
@@ -80,16 +80,53 @@ def test_no_setup_hands_to_the_target_exactly_at_detection(no_setup_system):
 def test_the_acting_role_picks_the_expert_motion(no_setup_system):
   env = no_setup_system[0]
   phase = jnp.asarray(0.3)
-  walk_joints = env._expert(phase, jnp.asarray(False))[0]    # walk and setup: the gait
-  jump_joints = env._expert(phase, jnp.asarray(True))[0]     # a target with its own motion
+  assert env_lib.motion_names(env.config) == ("walk", "jump")
+  walk_joints = env._expert(phase, jnp.asarray(0))[0]    # walk and setup: the gait
+  jump_joints = env._expert(phase, jnp.asarray(1))[0]    # the jump's target: its keyframes
   np.testing.assert_allclose(np.asarray(walk_joints),
                              np.asarray(reference.joint_targets(phase, env.config.reference)))
-  # The system marks which envs follow the target's motion: the target role of the jump's pair.
+  # The system marks which envs follow the target's motion: the target role of the jump's pair,
+  # whose keyframes run their own clock.
   table = system.single_table(env.config)
-  assert table.own_motion == (True,) and table.hands_back == (True,)
-  target_motion = reference.motion(env.config.target_reference)
+  assert table.motion == (1,) and table.own_clock == (True,) and table.hands_back == (True,)
+  jump = env.config.target_references.jump
   np.testing.assert_allclose(np.asarray(jump_joints),
-                             np.asarray(target_motion.joint_targets(phase, env.config.target_reference)))
+                             np.asarray(reference.motion(jump).joint_targets(phase, jump)))
+
+
+def test_a_target_on_a_reshaped_gait_keeps_the_walks_clock():
+  """A target walking on its own gait (hurdles: a higher swing) gets that gait while it acts, and
+  the switch to it and back keeps the gait's phase; a keyframe target's switch restarts it."""
+  walk = training_config.run_config("walk")
+  cfg = system.env_config(walk, training_config.run_config("target", "hurdles"))
+  cfg.depth = "off"
+  env = env_lib.BipedEnv(cfg)
+  table = system.single_table(cfg)
+  assert table.motion == (1,) and table.own_clock == (False,)
+  phase = jnp.asarray(0.3)
+  np.testing.assert_allclose(np.asarray(env._expert(phase, jnp.asarray(1))[0]),
+                             np.asarray(reference.joint_targets(phase, cfg.target_references.hurdles)))
+  assert not np.allclose(env._expert(phase, jnp.asarray(1))[0], env._expert(phase, jnp.asarray(0))[0])
+  # Several targets' motions in one env (a sequence): by artifact name, each at its own index.
+  cfg.target_references = {"jump": training_config.run_config("target", "jump").env.reference,
+                           "hurdles": cfg.target_references.hurdles}
+  both = env_lib.BipedEnv(cfg)
+  assert env_lib.motion_names(cfg) == ("walk", "hurdles", "jump")
+  for index, name in ((1, "hurdles"), (2, "jump")):
+    ref = cfg.target_references[name]
+    np.testing.assert_allclose(np.asarray(both._expert(phase, jnp.asarray(index))[0]),
+                               np.asarray(reference.motion(ref).joint_targets(phase, ref)))
+  # The setup policy (engaged on the hurdles, slot 0) fires its switch: the target takes over.
+  info = {**system.initial_info(1), "role": jnp.asarray([controller.SETUP]),
+          "pair": jnp.asarray([0]), "engaged": jnp.asarray([0])}
+  reading = types.SimpleNamespace(index=jnp.asarray([0]), kind=jnp.asarray([table.codes[0]]),
+                                  detected=jnp.asarray([True]))
+  for table_, restarts in ((table, False), (table._replace(own_clock=(True,)), True)):
+    out, restart = system.control_step(table_, info, reading, jnp.asarray([False]),
+                                       jnp.asarray([0.3]), jnp.full((1, 1), 5.0),
+                                       jnp.asarray([0.0]), jnp.asarray([0.5]))
+    assert int(out["role"][0]) == controller.TARGET and int(out["motion"][0]) == 1
+    assert bool(restart[0]) == restarts
 
 
 def test_td_errors_score_the_masked_steps_of_each_episode(no_setup_system):

@@ -18,7 +18,42 @@ def profile(key, d, x, y, grid):
   return height * walls[None, :] * jnp.ones((y.shape[0], 1)), jnp.asarray(SPACING + THICKNESS)
 
 
+# The target walks on the walk's gait with a higher swing (thigh and knee flexed further mid-swing)
+# to clear the walls. The shipped walk on that gait, unchanged, covers 63% of the way over full
+# hurdles against 57% on its own gait (64 starts each, every run falling at a wall), and none of
+# its runs falls on the flat before them: the warm start keeps its balance.
+GAIT = dict(hip_lift=0.7, swing_knee=1.2)   # rad; the walk's 0.35, 0.7
+
+# The walk's reward (sim/rewards.py walk) at the walk's weights: its pace, posture and progress;
+# getting past both walls and standing there (tau_theta) is the success rule, not a term.
+REWARD = ("walk", {})
+
+# The target's run config: from walking starts 0.5-1.5 m before the first wall, step over both and
+# walk on to the goal 3 m past them. Success is that goal, not tau_theta held for settle_steps: a
+# robot walking on has both feet down only in double support, and under half assistance the
+# warm-started walk fell in none of its first 1M steps' episodes but settled in 13% of them, so
+# stage 1 never raised the walls. The hurdles' target keeps control after them (hands_back False):
+# tau_theta has no role for it.
+TARGET = dict(
+    # Warm start: the shipped walk's normaliser, policy and value (docs/training.md).
+    init_checkpoint="assets/policies/walk/best",
+    env=dict(
+        start_x=(0.5, 1.5),
+        success="goal",
+        reference=GAIT,
+        # Guided curriculum: stage 1 raises the walls from 0.05 m under half the walk's
+        # assistance, stage 2 fades it. Half, not full: the warm-started walk already balances.
+        assist=dict(level=0.5),
+        curriculum=dict(difficulty=0.0, difficulty_step=0.1)),
+    ppo=dict(
+        num_timesteps=24_000_000,   # the 4 CPU-hour budget at ~1,700 env steps/s
+        # 10 s: the 5.1-6.1 m to the goal take 6.1-7.4 s at the gait's 0.83 m/s.
+        episode_length=600,
+        num_eval_envs=64,
+        num_evals=24))
+
 ARTIFACT = Artifact(
     name="hurdles", code=3, profile=profile, dimensions=dimensions, max_length=SPACING + THICKNESS,
     description="two 0.2 m walls, 1.5 m apart",
-    paper={"sequence_failures": {"all": (36, 43), "without_jump": (41, 51)}})
+    paper={"sequence_failures": {"all": (36, 43), "without_jump": (41, 51)}},
+    reward=REWARD, target=TARGET)

@@ -9,7 +9,8 @@ policy's: tau_theta held for `settle_steps` control steps), or the horizon.
 A switching system replays too (`Roles`: one NumPy policy per stacked entry and the role table):
 each step every entry's outputs, the controller's step (controller.step, the same function MJX
 runs), the acting role's mean action around its motion (the walk gait, with the setup policy's
-gait action, or the target's motion restarted at the switch), the heading hold after a hand-back.
+gait action, or the target's motion: its keyframes restarted at the switch, or its reshaped gait),
+the heading hold after a hand-back.
 The setup policy's switch bit is sampled from NumPy's generator, seeded per episode, where MJX
 draws from JAX's: the same distribution, not the same draws. Episodes run in `workers` processes.
 
@@ -119,9 +120,7 @@ def _functions(config_json: str, table: Optional[controller.RoleTable]):
   """The env's jitted pieces the replay calls per step (compiled once per process)."""
   env = _env(config_json)
   cfg = env.config
-  motions = [(reference.motion(cfg.reference), cfg.reference)]
-  if cfg.get("target_reference"):
-    motions.append((reference.motion(cfg.target_reference), cfg.target_reference))
+  motions = env.motions
   f = dict(
       state=jax.jit(functools.partial(robot_state.build, grid=env.grid, idx=env.idx)),
       fell=jax.jit(env.fell),
@@ -185,18 +184,17 @@ def _episode(sim, e, horizon, seed):
                                    jnp.asarray([phase], jnp.float32), jnp.asarray(logits[None]),
                                    jnp.asarray([data.qpos[0]], jnp.float32), jnp.asarray([speed]))
       if bool(restart[0]):
-        phase = np.zeros_like(phase)      # a target's own motion starts anew (and the gait after it)
+        phase = np.zeros_like(phase)      # a target motion's own clock starts anew (and the gait's after it)
       entry = int(f["entry"](info))
       chosen = roles.policies[entry]
       action = np.tanh(outs[entry][:int(chosen.a["action_size"])])
     broken = not np.isfinite(action).all()   # as the env: a zero action, and the run ends as a fall
     if broken:
       action = np.zeros_like(action)
-    own = bool(info["own_motion"][0])
-    motion = int(own)
+    motion = int(info["motion"][0])
     ref = np.asarray(f["ref"][motion](phase))
     if env._gait_action:
-      action, ref = (np.asarray(a) for a in actuation.gait_scaled(action, ref, stance, not own,
+      action, ref = (np.asarray(a) for a in actuation.gait_scaled(action, ref, stance, motion == 0,
                                                                  scale_residual))
     # The heading hold steers the walk (after a hand-back, unless it is set to steer always).
     if actuation.heading_hold_on(hold) and int(info["role"][0]) == controller.DEFAULT and (

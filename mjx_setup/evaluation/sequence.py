@@ -115,10 +115,8 @@ def load(names, with_setup: bool, heading_hold=None, setup_checkpoints: Optional
     if cfg.get("kind") != "target" or cfg.env.terrain != n:
       raise ValueError(f"{serving[n].target} holds a {cfg.get('kind', 'walk')} policy for "
                        f"{cfg.env.terrain!r}, not a target policy for {n!r}")
-  own = [n for n, (_, cfg, _) in targets.items() if cfg.env.reference.get("motion", "walk") != "walk"]
-  if len(own) > 1:
-    raise ValueError(f"the env runs one target motion of its own; {own} each have one")
-  motion_cfg = targets[own[0]][1] if own else walk_cfg
+  # The networks' shapes (every target's are the walk's) come from any target's run config.
+  motion_cfg = next(iter(targets.values()))[1] if targets else walk_cfg
   for n, (_, cfg, _) in targets.items():
     if cfg.env.actuation.to_dict() != walk_cfg.env.actuation.to_dict():
       raise ValueError(f"the {n} target acts differently from the walk policy; a switching system "
@@ -128,6 +126,11 @@ def load(names, with_setup: bool, heading_hold=None, setup_checkpoints: Optional
                                         heading_hold if heading_hold is not None else (0.0, 0.0),
                                         "base")
   env_cfg.terrain, env_cfg.sequence_artifacts = terrain_lib.SEQUENCE, names
+  # Every target's expert motion (keyframes, or the gait as its file reshapes it); the single-
+  # artifact system's target reward (a setup-training signal) has no meaning over several.
+  env_cfg.target_references = {n: cfg.env.reference for n, (_, cfg, _) in targets.items()}
+  if "target_reward" in env_cfg:
+    del env_cfg["target_reward"]
   env_cfg.start_x = (START_BEFORE, START_BEFORE)
   env = env_lib.BipedEnv(env_cfg)
   nets = setup_lib.make_networks(env, walk_cfg, motion_cfg)
@@ -148,12 +151,7 @@ def load(names, with_setup: bool, heading_hold=None, setup_checkpoints: Optional
       entries.append((t_norm, pad(t_policy, system.ALWAYS_SWITCH_LOGIT)))
     entries.append((t_norm, pad(t_policy)))
     entry += [len(entries) - 2, len(entries) - 1]
-  table = controller.RoleTable(
-      artifacts=names, codes=tuple(artifacts_lib.get(n).code for n in names),
-      engages=tuple(n in targets for n in names),
-      hands_back=tuple(artifacts_lib.get(n).hands_back for n in names),
-      handback_phase=tuple(artifacts_lib.get(n).handback_phase for n in names),
-      own_motion=tuple(n in own for n in names), entry=tuple(entry))
+  table = system.table(env.config, names, [n in targets for n in names], entry)
   setup = system.Setup(controller.stack(*entries), nets.setup.policy_network.apply,
                        nets.setup.parametric_action_distribution, (system.SWITCH,), table)
   return setup, env, serving

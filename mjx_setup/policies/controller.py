@@ -43,7 +43,10 @@ class RoleTable(NamedTuple):
   engages: tuple            # bool: it has its own setup and target policies
   hands_back: tuple         # bool: its target hands back to the walk at tau_theta
   handback_phase: tuple     # float: ... once its target's motion phase is at least this
-  own_motion: tuple         # bool: its target follows the target expert motion (env target_reference)
+  motion: tuple             # int: the env's expert motion its target follows (env.motion_names
+                            # index; 0: the walk's gait)
+  own_clock: tuple          # bool: that motion runs its own clock, restarted when it takes over
+                            # (keyframes; a reshaped gait shares the walk's)
   entry: tuple              # per role (1 + 2 * artifacts): its entry in the stacked Policies
 
   @property

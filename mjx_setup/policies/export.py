@@ -211,6 +211,7 @@ def export_system(setup_checkpoint, out, walk_checkpoint=None, target_checkpoint
   from mjx_setup.policies import controller
   from mjx_setup.policies import saved
   from mjx_setup.policies import setup as setup_lib
+  from mjx_setup.sim import env as env_lib
   from mjx_setup.sim import env_config as env_config_lib
 
   manifest = checkpoints.read_manifest(setup_checkpoint)
@@ -266,8 +267,9 @@ def export_system(setup_checkpoint, out, walk_checkpoint=None, target_checkpoint
       "action_law": {
           "actuation": env.config.actuation.to_dict(),
           "walk_and_setup_motion": env.config.reference.to_dict(),
-          "target_motion": env.config.target_reference.to_dict(),
-          "target_motion_restarts_at_the_switch": True,
+          "target_motions": {n: r.to_dict() for n, r in env.config.target_references.items()},
+          "target_motion_restarts_at_the_switch": {
+              n: env_lib.own_clock(r) for n, r in env.config.target_references.items()},
           "heading_hold": env.config.heading_hold.to_dict()},
       "observation": {"state": list(env.observation_size[networks.STATE_KEY]),
                       "depth": list(env.observation_size[networks.DEPTH_KEY]),

@@ -56,7 +56,7 @@ def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.C
   cfg.assist.level = 0.0
   if "curriculum" in cfg:   # the walk's training curriculum has no part in the system
     del cfg["curriculum"]
-  cfg.target_reference = target_cfg.env.reference.copy_and_resolve_references()
+  cfg.target_references = {target_cfg.env.terrain: target_cfg.env.reference.copy_and_resolve_references()}
   cfg.target_reward = target_cfg.env.reward.copy_and_resolve_references()   # metrics["target_reward"]
   if heading_hold is not None:
     cfg.heading_hold = actuation.default_heading_hold()
@@ -66,13 +66,23 @@ def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.C
 
 def single_table(config: ml_collections.ConfigDict) -> controller.RoleTable:
   """The role table of a single-artifact system env (walk, setup, target at entries 0, 1, 2): the
-  artifact's hand-back rule from its file, its target's own motion from `config.target_reference`."""
-  artifact = artifacts.get(config.terrain)
-  own = config.get("target_reference") is not None and config.target_reference.get("motion") != "walk"
-  return controller.RoleTable(artifacts=(artifact.name,), codes=(artifact.code,), engages=(True,),
-                              hands_back=(artifact.hands_back,),
-                              handback_phase=(artifact.handback_phase,), own_motion=(own,),
-                              entry=(0, 1, 2))
+  artifact's hand-back rule from its file, its target's motion from `config.target_references`."""
+  return table(config, (config.terrain,), (True,), (0, 1, 2))
+
+
+def table(config: ml_collections.ConfigDict, names, engages, entry) -> controller.RoleTable:
+  """The role table of a system env over the artifacts `names` (pair order): which of them have
+  policies (`engages`), their stacked Policies `entry` per role, their hand-back rules (artifact
+  files) and their targets' motions (the env's `target_references`; none: the walk's gait)."""
+  motions = env_lib.motion_names(config)
+  refs = config.get("target_references", None) or {}
+  return controller.RoleTable(
+      artifacts=tuple(names), codes=tuple(artifacts.get(n).code for n in names),
+      engages=tuple(engages), hands_back=tuple(artifacts.get(n).hands_back for n in names),
+      handback_phase=tuple(artifacts.get(n).handback_phase for n in names),
+      motion=tuple(motions.index(n) if n in refs else 0 for n in names),
+      own_clock=tuple(n in refs and env_lib.own_clock(refs[n]) for n in names),
+      entry=tuple(entry))
 
 
 def target_done(env: env_lib.BipedEnv, table: controller.RoleTable | None = None):
@@ -135,13 +145,13 @@ def load(walk_checkpoint, target_checkpoint, heading_hold=None, start_x_from: st
 
 def initial_info(episodes: int, slots: int = 1) -> dict:
   """The per-env bookkeeping `act` keeps in state.info: the controller's state (role kind, pair,
-  engaged artifact), whether the acting policy follows the target's own motion, the first switch's
+  engaged artifact), the acting expert motion (env.motion_names index), the first switch's
   x and forward speed there, back to walk, and per artifact slot of the terrain whether a target
   acted on it."""
   return {"role": jnp.full((episodes,), controller.DEFAULT, jnp.int32),
           "pair": jnp.zeros((episodes,), jnp.int32),
           "engaged": jnp.full((episodes,), -1, jnp.int32),
-          "own_motion": jnp.zeros((episodes,), bool),
+          "motion": jnp.zeros((episodes,), jnp.int32),
           "switch_x": jnp.full((episodes,), jnp.inf, jnp.float32),
           "switch_speed": jnp.full((episodes,), jnp.nan, jnp.float32),
           "returned": jnp.zeros((episodes,), bool),
@@ -153,29 +163,33 @@ def control_step(table: controller.RoleTable, info: dict, reading, tau_theta, ph
   """(info, restart): the controller's step (controller.step on the oracle `reading`, tau_theta,
   the acting motion's `phase` and each artifact's setup logit, (B, artifacts)) and its bookkeeping
   in `info` (initial_info's keys) at base x `x` and forward speed `speed`; `restart` says where the
-  motion starts anew (a switch to or from a target with its own motion). MJX's `switch_roles` and
-  the native C replay both step through it."""
+  motion starts anew (a switch to or from a target motion with its own clock). MJX's `switch_roles`
+  and the native C replay both step through it."""
   old = controller.ControlState(info["role"], info["pair"], info["engaged"])
   new = controller.step(table, old, reading.index, reading.kind, reading.detected, tau_theta, phase,
                         switch_logits)
-  own = (new.kind == controller.TARGET) & jnp.asarray(table.own_motion)[new.pair]
   is_target = new.kind == controller.TARGET
+  motion = jnp.where(is_target, jnp.asarray(table.motion, jnp.int32)[new.pair], 0)
+  clock = jnp.asarray(table.own_clock)
+  own_clock = (is_target & clock[new.pair]) | ((old.kind == controller.TARGET) & clock[old.pair])
   first_target = is_target & (info["switch_x"] == jnp.inf)
   on_slot = jax.nn.one_hot(new.engaged, info["targeted"].shape[1], dtype=bool)   # -1: no slot
-  return {**info, "role": new.kind, "pair": new.pair, "engaged": new.engaged, "own_motion": own,
+  return {**info, "role": new.kind, "pair": new.pair, "engaged": new.engaged, "motion": motion,
           "switch_x": jnp.where(first_target, x, info["switch_x"]),
           "switch_speed": jnp.where(first_target, speed, info["switch_speed"]),
           "returned": info["returned"] | ((old.kind == controller.TARGET)
                                           & (new.kind == controller.DEFAULT)),
-          "targeted": info["targeted"] | (on_slot & is_target[:, None])}, own != info["own_motion"]
+          "targeted": info["targeted"] | (on_slot & is_target[:, None])}, \
+      (motion != info["motion"]) & own_clock
 
 
 def switch_roles(env: env_lib.BipedEnv, table: controller.RoleTable | None = None):
   """`switch(state, switch_logits) -> state`: `control_step` for a batch of env states (the setup
   logits (B, artifacts), or (B,) for one artifact).
 
-  Walk and setup share the gait (its clock runs on); a switch to or from a target with its own
-  motion starts the new motion from its beginning. Training passes the setup policy's sampled
+  Walk and setup share the gait (its clock runs on, as it does into and out of a target on a
+  reshaped gait); a switch to or from a target motion with its own clock starts the new motion
+  from its beginning. Training passes the setup policy's sampled
   switch decision (+-1), evaluation its logit."""
   table = table or single_table(env.config)
   oracle = jax.vmap(env.oracle)

@@ -12,7 +12,10 @@ Actions become motor torques every physics step (actuation.py): directly (the pa
 through a PD loop around the expert motion (reference.py), as `config.actuation.mode` says.
 
 The expert motion (reference.py: the walking gait, or keyframes.py: an artifact's own) drives the
-reference joint angles and base trajectory of the rewards, the PD residual and the assistance.
+reference joint angles and base trajectory of the rewards, the PD residual and the assistance. A
+system env (policies/system.py) also carries its targets' motions (`config.target_references`, by
+artifact name: keyframes, or the gait reshaped); `state.info["motion"]` says which one acts (0: the
+walk's `config.reference`, k: the k-th target motion, `motion_names`).
 
 Guided curriculum (training/curriculum.py): assistive PD forces toward the expert motion scaled by
 a per-env level in `state.info["assist"]`, and random pushes on the base from
@@ -97,11 +100,12 @@ class BipedEnv(Env):
     self._sequence_codes = tuple(terrain_lib.terrain_code(n) for n in
                                  config.get("sequence_artifacts", ())) or terrain_lib.ARTIFACT_TYPES
     self._gear = jnp.asarray(self.mj_model.actuator_gear[:, 0], jnp.float32)
-    self._motion = reference_lib.motion(config.reference)
-    target_reference = config.get("target_reference")
-    self._target_motion = reference_lib.motion(target_reference) if target_reference else None
-    if self._target_motion is not None:
-      self._target_reward_fn = rewards_lib.get(config.target_reward.name)[0]
+    # (motion module, its params) by motion index: the walk's, then the targets' (motion_names).
+    self.motions = [(reference_lib.motion(config.reference), config.reference)] + [
+        (reference_lib.motion(config.target_references[n]), config.target_references[n])
+        for n in motion_names(config)[1:]]
+    self._target_reward_fn = (rewards_lib.get(config.target_reward.name)[0]
+                              if config.get("target_reward") else None)
     self._success = config.get("success", "goal")
     self._gait_action = bool(config.get("gait_amplitude_action", False))
     self._stance = reference_lib.stance(config.reference) if self._gait_action else None
@@ -196,7 +200,7 @@ class BipedEnv(Env):
                "tau_theta": jnp.zeros(()), "assist_per_step": jnp.zeros(()),
                "difficulty_per_step": terrain.difficulty * jnp.ones(()), "push_per_step": jnp.zeros(()),
                **{f"reward/{k}": jnp.zeros(()) for k in terms}}
-    if self._target_motion is not None:
+    if self._target_reward_fn is not None:
       metrics["target_reward"] = jnp.zeros(())
     return State(pipeline_state=sim, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
                  metrics=metrics, info={})
@@ -223,13 +227,12 @@ class BipedEnv(Env):
     level = state.info.get("assist", jnp.zeros(()))
     push = state.info.get("push_force", jnp.zeros(3))
     role = state.info.get("role", roles.DEFAULT)
-    # Whether the acting policy follows the target's own motion (a system env's info says so per
-    # env: a target without a motion of its own walks on the gait).
-    target_motion = state.info.get("own_motion", role == roles.TARGET)
-    ref_joints, ref_height, ref_speed, above_terrain = self._expert(sim.phase, target_motion)
+    # Which expert motion drives (a system env's info says so per env; else the env's own).
+    motion = state.info.get("motion", jnp.zeros((), jnp.int32))
+    ref_joints, ref_height, ref_speed, above_terrain = self._expert(sim.phase, motion)
     if self._gait_action:
-      action, ref_joints = actuation_lib.gait_scaled(action, ref_joints, self._stance, ~target_motion,
-                                       self._gait_scales_residual)
+      action, ref_joints = actuation_lib.gait_scaled(action, ref_joints, self._stance, motion == 0,
+                                                     self._gait_scales_residual)
     if self._heading_hold is not None:
       held = actuation_lib.heading_held(ref_joints, robot_state.yaw_of(sim.data.qpos[3:7]),
                                         sim.swing, self._heading_hold)
@@ -245,7 +248,7 @@ class BipedEnv(Env):
     ctrl = data.ctrl   # the last physics step's torques (the effort penalty's input)
     contacts = self.foot_contacts(data)
     swing = robot_state.update_swing(sim.swing, contacts, sim.contacts)
-    phase = self._advance(sim.phase, jnp.any(swing != sim.swing), swing, target_motion)
+    phase = self._advance(sim.phase, jnp.any(swing != sim.swing), swing, motion)
     new = sim.replace(data=data, contacts=contacts, swing=swing, phase=phase,
                       physics_steps=sim.physics_steps + self.config.substeps)
     vec = self.state_vector(new, sim.contacts)
@@ -262,7 +265,7 @@ class BipedEnv(Env):
     success = reached & ~sim.succeeded     # the step it first succeeds (a metric summed per episode)
     new = new.replace(succeeded=sim.succeeded | reached)
     reward, terms = self._reward(new, vec, state.obs["state"], ctrl, prev_x, fell, tau_theta,
-                                 target_motion)
+                                 motion)
     depth = state.obs["pixels/depth"]
     if self.config.depth == "inline":
       depth = jax.lax.cond(new.physics_steps % DEPTH_EVERY == 0,
@@ -275,9 +278,9 @@ class BipedEnv(Env):
                "difficulty_per_step": sim.terrain.difficulty * jnp.ones(()),
                "push_per_step": state.info.get("push_level", jnp.zeros(())) * jnp.ones(()),
                **{f"reward/{k}": v for k, v in terms.items()}}
-    if self._target_motion is not None:
+    if self._target_reward_fn is not None:
       metrics["target_reward"] = self._target_reward(new, vec, state.obs["state"], ctrl, prev_x,
-                                                     fell, tau_theta, target_motion)
+                                                     fell, tau_theta, motion)
     # Training does not end an episode at success: with positive rewards per step, an episode that
     # ends there earns less than one that dawdles (the walk slowed down, the jump avoided settling).
     end = reached if self.config.get("end_on_success", True) else jnp.zeros((), bool)
@@ -285,32 +288,25 @@ class BipedEnv(Env):
     return state.replace(pipeline_state=new, obs=obs, reward=reward, done=done, metrics=metrics)
 
   # -- pieces ----------------------------------------------------------------------------------
-  def _motions(self, target_motion):
-    """[(motion module, its params, weight)]: the expert motion(s) and whether each drives now.
+  def _acting(self, motion):
+    """[(motion module, its params, whether it drives now)] for the acting motion index `motion`."""
+    if len(self.motions) == 1:
+      return [(*self.motions[0], True)]
+    return [(module, params, motion == k) for k, (module, params) in enumerate(self.motions)]
 
-    A system env (`config.target_reference`, see system.py) runs the default motion for the
-    default and setup policies and the target's motion while the target policy acts on it
-    (`target_motion`)."""
-    own = [(self._motion, self.config.reference, True)]
-    if self._target_motion is None:
-      return own
-    is_target = target_motion
-    return [(self._motion, self.config.reference, ~is_target),
-            (self._target_motion, self.config.target_reference, is_target)]
-
-  def _expert(self, phase, target_motion):
+  def _expert(self, phase, motion_index):
     """(joint angles, base height, forward speed, height is above terrain) of the acting motion."""
     out = None
-    for motion, params, on in self._motions(target_motion):
+    for motion, params, on in self._acting(motion_index):
       joints = motion.joint_targets(phase, params)
       height, speed = motion.base_targets(phase, params)
       now = (joints, height, speed, jnp.asarray(motion.HEIGHT_ABOVE_TERRAIN))
       out = now if out is None else jax.tree.map(lambda a, b: jnp.where(on, a, b), now, out)
     return out
 
-  def _advance(self, phase, swing_flipped, swing, target_motion):
+  def _advance(self, phase, swing_flipped, swing, motion_index):
     out = None
-    for motion, params, on in self._motions(target_motion):
+    for motion, params, on in self._acting(motion_index):
       now = motion.advance(phase, self.dt, params, swing_flipped, swing)
       out = now if out is None else jnp.where(on, now, out)
     return out
@@ -374,22 +370,21 @@ class BipedEnv(Env):
         dt=self.dt, fell=fell, ref_joints=ref_joints, base_z=sim.data.qpos[2],
         ref_height=ref_height, ref_speed=ref_speed, tau_theta=tau_theta)
 
-  def _reward(self, sim: SimState, vec, prev_vec, action, prev_x, fell, tau_theta,
-              target_motion=False):
-    ref_joints, ref_height, ref_speed, _ = self._expert(sim.phase, target_motion)
+  def _reward(self, sim: SimState, vec, prev_vec, action, prev_x, fell, tau_theta, motion=0):
+    ref_joints, ref_height, ref_speed, _ = self._expert(sim.phase, motion)
     inputs = self._reward_inputs(sim, vec, prev_vec, action, prev_x, fell, tau_theta,
                                  ref_joints, ref_height, ref_speed)
     return self._reward_fn(inputs, self.config.reward.params)
 
-  def _target_reward(self, sim: SimState, vec, prev_vec, action, prev_x, fell, tau_theta,
-                     target_motion):
-    """A system env's step scored by the target policy's own reward: its motion at its own clock
-    while it acts, else at its start (the reward r_t that setup-policy rewards build on)."""
-    tref = self.config.target_reference
-    phase = jnp.where(target_motion, sim.phase, 0.0)
-    height, speed = self._target_motion.base_targets(phase, tref)
+  def _target_reward(self, sim: SimState, vec, prev_vec, action, prev_x, fell, tau_theta, motion):
+    """A single-artifact system env's step scored by its target policy's own reward: the target's
+    motion (index 1) at its own clock while it acts, else at its start; a reshaped gait shares the
+    walk's clock (the reward r_t that setup-policy rewards build on)."""
+    module, tref = self.motions[1]
+    phase = jnp.where((motion == 1) | ~own_clock(tref), sim.phase, 0.0)
+    height, speed = module.base_targets(phase, tref)
     inputs = self._reward_inputs(sim, vec, prev_vec, action, prev_x, fell, tau_theta,
-                                 self._target_motion.joint_targets(phase, tref), height, speed)
+                                 module.joint_targets(phase, tref), height, speed)
     return self._target_reward_fn(inputs, self.config.target_reward.params)[0]
 
   def render_depth(self, sim: SimState) -> jax.Array:
@@ -434,6 +429,18 @@ def vmapped(env: BipedEnv) -> Wrapper:
   says "external" (BatchedDepthWrapper)."""
   wrapped = brax_training.VmapWrapper(env)
   return BatchedDepthWrapper(wrapped) if env.config.depth == "external" else wrapped
+
+
+def motion_names(config: ml_collections.ConfigDict) -> tuple:
+  """The expert motions of an env by index (state.info["motion"]): "walk" (config.reference), then
+  the artifacts of config.target_references in name order."""
+  return ("walk", *sorted(config.get("target_references", None) or {}))
+
+
+def own_clock(reference: ml_collections.ConfigDict) -> bool:
+  """Whether a motion runs its own clock, started anew when it takes over (an artifact's keyframes),
+  rather than the gait's, which a reshaped gait shares with the walk."""
+  return reference.get("motion", "walk") != "walk"
 
 
 def make(config: Optional[ml_collections.ConfigDict] = None, **overrides) -> BipedEnv:

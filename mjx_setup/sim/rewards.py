@@ -134,8 +134,12 @@ REWARDS: Dict[str, Tuple[RewardFn, Callable[[], ml_collections.ConfigDict]]] = {
     "progress": (progress, progress_params),
     "walk": (walk, walk_params),
 }
-# Term functions an artifact's target reward may name (artifacts/base.py `reward`).
-TERMS: Dict[str, RewardFn] = {"expert_motion": expert_motion}
+# Term functions an artifact's target reward may name (artifacts/base.py `reward`), each with the
+# weights its file's overrides apply to ({} where the file gives them all).
+TERMS: Dict[str, Tuple[RewardFn, Callable[[], ml_collections.ConfigDict]]] = {
+    "expert_motion": (expert_motion, ml_collections.ConfigDict),
+    "walk": (walk, walk_params),
+}
 
 
 def names() -> tuple:
@@ -145,7 +149,7 @@ def names() -> tuple:
 
 def get(name: str) -> Tuple[RewardFn, Callable[[], ml_collections.ConfigDict]]:
   """(reward function, its default weights) of `name`: a named reward, or an artifact's name for
-  its target's reward (the term function its file names, with its file's weights)."""
+  its target's reward (the term function its file names, its file's weights over that term's)."""
   if name in REWARDS:
     return REWARDS[name]
   if name not in names():
@@ -153,4 +157,14 @@ def get(name: str) -> Tuple[RewardFn, Callable[[], ml_collections.ConfigDict]]:
   term, weights = artifacts.get(name).reward
   if term not in TERMS:
     raise ValueError(f"artifact {name!r} names reward terms {term!r}; expected one of {sorted(TERMS)}")
-  return TERMS[term], lambda: ml_collections.ConfigDict(dict(weights))
+  fn, defaults = TERMS[term]
+  known = set(defaults().keys())
+  if known and not set(weights) <= known:
+    raise ValueError(f"artifact {name!r} sets unknown {term} reward weight(s) "
+                     f"{sorted(set(weights) - known)}")
+
+  def params():
+    out = defaults()
+    out.update(dict(weights))
+    return out
+  return fn, params

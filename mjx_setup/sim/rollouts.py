@@ -2,9 +2,9 @@
 jitted chunks (packing the running ones into smaller batches); evaluation and setup training use it.
 
 Success % = episodes that succeeded as the env defines it (reached the terrain's goal without
-falling; for a target policy, tau_theta held); Distance % = the share of the start-to-goal length
-covered (capped at 100), averaged over episodes, where a target policy's goal is the end of its
-artifact (it hands back to the walk policy there).
+falling; for a target policy judged by tau_theta, tau_theta held); Distance % = the share of the
+start-to-goal length covered (capped at 100), averaged over episodes, where a tau_theta target's
+goal is the end of its artifact (the jump's hands back to the walk policy there).
 """
 from __future__ import annotations
 

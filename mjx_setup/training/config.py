@@ -83,9 +83,16 @@ def run_config(kind: str = "walk", terrain: Optional[str] = None) -> ml_collecti
     env.difficulty = 1.0                     # what it is judged on (the eval env)
     env.reward = ml_collections.ConfigDict(dict(name=terrain,
                                                 params=rewards_lib.get(terrain)[1]()))
-    env.reference = reference_lib.motion_params(terrain)
+    # An artifact without an expert motion of its own (artifact.motion None) walks on the gait,
+    # which its file may reshape (env.reference overrides: a longer stride, a higher swing).
+    env.reference = reference_lib.motion_params(terrain if artifact.motion else "walk")
     env.actuation.mode = "pd_residual"
     merge_config(cfg, artifact.target)
+    if artifact.reward[0] == "walk":
+      # The walk reward's pace and height are the gait's, as reshaped, unless the file sets them.
+      weights = artifact.reward[1]
+      env.reward.params.speed = weights.get("speed", reference_lib.speed(env.reference))
+      env.reward.params.base_height = weights.get("base_height", env.reference.base_height)
   if kind == "walk":
     # The paper's walk policy: flat ground, following the expert motion. Actions are PD offsets
     # from the expert motion (actuation.py says why). Guided assistance holds the base up, level
