@@ -221,9 +221,12 @@ def main(argv=None):
     no_setup, switches = system_rollout.rollout(system_env, setup, jax.random.PRNGKey(args.seed),
                                         args.episodes, int(args.horizon or 1200))
     result["no_setup"] = system_rollout.switch_summary(no_setup, switches)
+    from mjx_setup import artifacts
+    paper = ((artifacts.get(args.terrain).paper or {}).get("single") or {}).get("no_setup")
     print(f"no setup policy on {cfg.env.terrain}: Success {result['no_setup']['success']:.1f}%  "
-          f"Distance {result['no_setup']['distance']:.1f}%  (paper: 1.5% / 51.3%); failed runs: "
-          f"{where(result['no_setup']['failed_where'], args.terrain)}")
+          f"Distance {result['no_setup']['distance']:.1f}%  "
+          f"({'paper: %.1f%% / %.1f%%' % paper if paper else 'the paper gives no single-artifact row'}); "
+          f"failed runs: {where(result['no_setup']['failed_where'], args.terrain)}")
     if args.value_check:
       result["value_check"] = value_check.check(args.walk_checkpoint, checkpoint,
                                                 jax.random.PRNGKey(args.seed + 1), args.episodes)
