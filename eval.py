@@ -221,8 +221,7 @@ def main(argv=None):
     no_setup, switches = system_rollout.rollout(system_env, setup, jax.random.PRNGKey(args.seed),
                                         args.episodes, int(args.horizon or 1200))
     result["no_setup"] = system_rollout.switch_summary(no_setup, switches)
-    from mjx_setup import artifacts
-    paper = ((artifacts.get(args.terrain).paper or {}).get("single") or {}).get("no_setup")
+    paper = results.PAPER_SINGLE.get(args.terrain, {}).get("no_setup")
     print(f"no setup policy on {cfg.env.terrain}: Success {result['no_setup']['success']:.1f}%  "
           f"Distance {result['no_setup']['distance']:.1f}%  "
           f"({'paper: %.1f%% / %.1f%%' % paper if paper else 'the paper gives no single-artifact row'}); "

@@ -25,7 +25,7 @@ def profile(key, d, x, y, grid):
 GAIT = dict(hip_lift=0.7, swing_knee=1.2)   # rad; the walk's 0.35, 0.7
 
 # The walk's reward (sim/rewards.py walk) at the walk's weights: its pace, posture and progress;
-# getting past both walls and standing there (tau_theta) is the success rule, not a term.
+# reaching the goal past both walls is the success rule (TARGET), not a term.
 REWARD = ("walk", {})
 
 # The target's run config: from walking starts 0.5-1.5 m before the first wall, step over both and
