@@ -130,6 +130,10 @@ def parse_args(argv=None):
                  help="walk, target, single, sequence: mjx (jitted batches, default) or c: the "
                       "same starts in native MuJoCo C (mj_step, mj_multiRay depth, over both cores) "
                       "with every role exported to NumPy; the same JSON keys")
+  p.add_argument("--c-solver", choices=("converged", "model"), default=None,
+                 help="with --backend c: MuJoCo C's constraint solver run to convergence "
+                      "(default), or at the model's 3 iterations as MJX runs it (where the two "
+                      "engines' truncated solvers part under heavy contact)")
   p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
   return p.parse_args(argv)
 
@@ -156,6 +160,9 @@ def main(argv=None):
     raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
   if args.without and args.kind != "sequence":
     raise ValueError(f"--without goes with sequence, not {args.kind}")
+  if args.c_solver is not None and args.backend != "c":
+    raise ValueError(f"--c-solver goes with --backend c, not --backend {args.backend}")
+  args.c_solver = args.c_solver or "converged"
   if args.kind == "sequence":
     return sequence_eval(args)
   if args.kind in ("target", "single", "export") and args.terrain is None:
@@ -200,7 +207,7 @@ def main(argv=None):
     from mjx_setup.policies import export
     episodes = replay.replay(env, export.NumpyPolicy.from_checkpoint(checkpoint),
                              jax.random.PRNGKey(args.seed), args.episodes, horizon,
-                             replay.WORKERS)[0]
+                             replay.WORKERS, solver=args.c_solver)[0]
   else:
     episodes = rollouts.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon,
                                 assist)
@@ -230,7 +237,7 @@ def main(argv=None):
       result["value_check"] = value_check.check(args.walk_checkpoint, checkpoint,
                                                 jax.random.PRNGKey(args.seed + 1), args.episodes)
       print(f"value check: {result['value_check']}")
-  result.update(actions="sampled" if args.stochastic else "mean", backend=args.backend)
+  result.update(actions="sampled" if args.stochastic else "mean", **backend(args))
   record_as = ("native_c_replay" if args.backend == "c" else
                "evaluation_stochastic" if args.stochastic else "evaluation")
   title = (f"{args.kind} on {cfg.env.terrain} ({result['actions']} actions"
@@ -247,6 +254,11 @@ def engine() -> str:
   """The simulator versions a result was measured with (MJX results move with them)."""
   from importlib import metadata
   return f"mujoco {metadata.version('mujoco')}, mujoco-mjx {metadata.version('mujoco-mjx')}"
+
+
+def backend(args) -> dict:
+  """The engine keys of a result: its backend, and for MuJoCo C its solver setting."""
+  return {"backend": args.backend, **({"c_solver": args.c_solver} if args.backend == "c" else {})}
 
 
 def where(failed: dict, terrain: str) -> str:
@@ -339,7 +351,7 @@ def sequence_eval(args):
                                     setup.table, bool(sampled))
       t0 = time.time()
       episodes, switches = replay.replay(env, c_roles, key, args.episodes, horizon,
-                                         replay.WORKERS, args.seed)
+                                         replay.WORKERS, args.seed, args.c_solver)
       compile_s, run_s = 0.0, time.time() - t0   # (the C replay's per-process jit is in its run)
     else:
       rollout.compile(setup.policies, key)
@@ -363,7 +375,7 @@ def sequence_eval(args):
       shown, grid = episodes, env.grid
   result.update(seconds=seconds, sampled_roles=[system.SAMPLED_NAMES[r] for r in sampled],
                 start=f"{sequence.START_BEFORE} m before the first artifact", engine=engine(),
-                backend=args.backend)
+                **backend(args))
   written = sequence.write(args.out or pathlib.Path("runs") / "eval", result, shown, grid,
                            "_native_c" if args.backend == "c" else "")
   print(written["md"].read_text(), end="")
@@ -421,7 +433,7 @@ def single(args):
       roles = replay.system_roles(setup, int(saved.checkpoint_config(walk).ppo.depth_pool),
                                   system.single_table(env.config), bool(sampled))
       episodes[row], switches = replay.replay(env, roles, key, args.episodes, horizon,
-                                              replay.WORKERS, args.seed)
+                                              replay.WORKERS, args.seed, args.c_solver)
     else:
       episodes[row], switches = system_rollout.rollout(env, setup, key, args.episodes, horizon, record)
     rows[row] = system_rollout.switch_summary(episodes[row], switches)
@@ -444,7 +456,7 @@ def single(args):
               "terrain": args.terrain, "seed": args.seed, "horizon": horizon,
               "sampled_roles": [system.SAMPLED_NAMES[r] for r in sampled],
               "heading_hold": actuation.heading_hold_of(env.config).to_dict(),
-              "start_x_from": env.config.start_x_from, "engine": engine(), "backend": args.backend}
+              "start_x_from": env.config.start_x_from, "engine": engine(), **backend(args)}
   written = results.write_single(args.out or pathlib.Path("runs") / "eval", args.terrain, rows,
                                  runs, settings)
   print(written["md"].read_text(), end="")

@@ -246,6 +246,7 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
     (["-m", "mjx_setup.evaluation.replay", "--policy", "no/such.npz"], "exported policy not found: no/such.npz"),
     (["eval.py", "single", "--terrain", "gaps"], "unknown terrain 'gaps' for single"),
     (["eval.py", "export", "--backend", "c"], "--backend c is built for walk, target, single and sequence, not for export"),
+    (["eval.py", "walk", "--c-solver", "model"], "--c-solver goes with --backend c, not --backend mjx"),
     (["eval.py", "sequence", "--without", "ramps"], "unknown artifact 'ramps' in --without"),
     (["train.py", "walk", "--run-dir", "assets/policies/walk"],
      "assets/policies/walk already holds a run (latest, best, config.json); pass --resume"),

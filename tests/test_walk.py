@@ -268,16 +268,30 @@ def test_full_assistance_carries_the_expert_motion_the_open_loop_one_falls(zero_
 def test_native_c_replay_falls_where_mjx_falls(flat_env, zero_torque_rollout):
   from mjx_setup.evaluation import replay
   _, mjx_fall = zero_torque_rollout(0.0)
-  result, switches = replay.replay(flat_env, lambda state, depth: np.zeros((1, 12)),
-                                   jax.random.PRNGKey(0), episodes=4, horizon=240)
-  assert switches == {}   # a lone policy: no roles
-  assert result.fell.all() and not result.success.any()
-  # Same PD law, phase clock and starts in C. A fall is chaotic, and once the feet chatter the two
-  # engines part (their 3-iteration Newton solves differ, and C makes one contact per sole sphere
-  # where MJX makes up to 4: tests/test_physics.py): on mujoco 4.2.0 the four falls came at steps
-  # 65, 57, 66, 60 in C and 69, 66, 76, 55 in MJX. So the mean fall step within 10%, each within 20%.
-  assert abs(result.steps.mean() - mjx_fall.mean()) < 0.1 * mjx_fall.mean(), (result.steps, mjx_fall)
-  np.testing.assert_allclose(result.steps, mjx_fall, rtol=0.2)
+  end_x = {}
+  # Same PD law, phase clock and starts in C. A fall is chaotic, and once the feet chatter the
+  # engines part (C makes one contact per sole sphere where MJX makes up to 4: tests/test_physics.py).
+  # At the model's 3 solver iterations, as MJX runs them, the mean fall step is within 10% and each
+  # within 20%. Converged, C's open-loop fall comes earlier (mean step 54.5 against MJX's 66.5 on
+  # these starts): MJX's truncated solve is not the converged one, so within 25% and 35%.
+  for solver, mean_tol, each_tol in (("model", 0.1, 0.2), ("converged", 0.25, 0.35)):
+    result, switches = replay.replay(flat_env, lambda state, depth: np.zeros((1, 12)),
+                                     jax.random.PRNGKey(0), episodes=4, horizon=240, solver=solver)
+    assert switches == {}   # a lone policy: no roles
+    assert result.fell.all() and not result.success.any()
+    assert abs(result.steps.mean() - mjx_fall.mean()) < mean_tol * mjx_fall.mean(), (
+        solver, result.steps, mjx_fall)
+    np.testing.assert_allclose(result.steps, mjx_fall, rtol=each_tol, err_msg=solver)
+    end_x[solver] = result.end_x
+  # The setting reaches the C model: converged and truncated falls end apart.
+  assert not np.allclose(end_x["converged"], end_x["model"], atol=1e-6), end_x
+
+
+def test_native_c_replay_names_a_bad_solver(flat_env):
+  from mjx_setup.evaluation import replay
+  with pytest.raises(ValueError, match="'fast'"):
+    replay.replay(flat_env, lambda state, depth: np.zeros((1, 12)), jax.random.PRNGKey(0),
+                  episodes=1, horizon=1, solver="fast")
 
 
 def test_native_c_observation_matches_mjx_at_reset(flat_env):

@@ -13,6 +13,8 @@ gait action, or the target's motion: its keyframes restarted at the switch, or i
 the heading hold after a hand-back.
 The setup policy's switch bit is sampled from NumPy's generator, seeded per episode, where MJX
 draws from JAX's: the same distribution, not the same draws. Episodes run in `workers` processes.
+MuJoCo C's constraint solver runs to convergence by default (`SOLVERS`), not at the model's 3
+iterations.
 
     python -m mjx_setup.evaluation.replay --policy exported/walk/policy.npz --episodes 100 --json
 """
@@ -51,6 +53,14 @@ from mjx_setup.training import config as training_config
 
 WORKERS = 2   # processes a replay spreads its episodes over (the machine's cores)
 
+# MuJoCo C's Newton solver: (iterations, line-search iterations) caps, or None for the model's own
+# 3 and 3, as MJX runs them. Truncated at 3, the two engines' solves return different accelerations
+# under heavy contact (the jump's take-off); C run to convergence (it stops at the model's tolerance
+# before the caps) replays the policies at their MJX success rates. The jump system's setup row
+# (seed 123, 100 starts) scores 80 in MJX, 62 in C at 3 iterations and 83 in C converged
+# (docs/history.md "Contacts and the C replay").
+SOLVERS = {"converged": (50, 30), "model": None}
+
 
 class Roles(NamedTuple):
   """A switching system for the replay: the NumPy policy of each stacked entry and the roles."""
@@ -69,21 +79,24 @@ def system_roles(setup, depth_pool: int, table: controller.RoleTable,
 
 
 def replay(env: env_lib.BipedEnv, policy, key, episodes: int, horizon: int, workers: int = 1,
-           seed: int = 0):
+           seed: int = 0, solver: str = "converged"):
   """Runs `episodes` starts of `env` in MuJoCo C, as `rollouts.rollout` does: `policy` is a walk's
-  `policy(state (1, 51), depth (1, 48, 48, 1)) -> action`, or `Roles`. Returns (Episodes, per-env
-  switch dict as system_rollout.make_rollout's; empty for a lone policy)."""
+  `policy(state (1, 51), depth (1, 48, 48, 1)) -> action`, or `Roles`; `solver` names a `SOLVERS`
+  entry. Returns (Episodes, per-env switch dict as system_rollout.make_rollout's; empty for a lone
+  policy)."""
   if episodes < 1 or horizon < 1 or workers < 1:
     raise ValueError(f"need episodes, horizon and workers >= 1, got {episodes}, {horizon}, {workers}")
+  if solver not in SOLVERS:
+    raise ValueError(f"solver must be one of {sorted(SOLVERS)}, got {solver!r}")
   starts = jax.jit(jax.vmap(env.reset))(rollouts.start_keys(key, episodes))
   sims = jax.tree.map(np.asarray, starts.pipeline_state)
   per = [(jax.tree.map(lambda a: a[e], sims), e, horizon, seed) for e in range(episodes)]
   if workers == 1:
-    _start_worker(env.config.to_json(), policy)
+    _start_worker(env.config.to_json(), policy, solver)
     runs = [_episode(*args) for args in per]
   else:
     with multiprocessing.get_context("spawn").Pool(
-        workers, initializer=_start_worker, initargs=(env.config.to_json(), policy)) as pool:
+        workers, initializer=_start_worker, initargs=(env.config.to_json(), policy, solver)) as pool:
       runs = pool.starmap(_episode, per, chunksize=max(1, episodes // (4 * workers)))
   out = {k: np.asarray([r[k] for r in runs]) for k in runs[0] if k != "trajectory"}
   terrain = sims.terrain
@@ -102,11 +115,11 @@ def replay(env: env_lib.BipedEnv, policy, key, episodes: int, horizon: int, work
   return episodes_out, switches
 
 
-_WORKER = {}   # this process's env config (JSON) and policy: set once per worker
+_WORKER = {}   # this process's env config (JSON), policy and solver: set once per worker
 
 
-def _start_worker(config_json: str, policy) -> None:
-  _WORKER.update(config=config_json, policy=policy)
+def _start_worker(config_json: str, policy, solver: str) -> None:
+  _WORKER.update(config=config_json, policy=policy, solver=solver)
 
 
 @functools.lru_cache(maxsize=2)
@@ -144,6 +157,8 @@ def _episode(sim, e, horizon, seed):
   cfg = env.config
   model = robot.load_model(env.grid)
   model.opt.timestep = env_config_lib.PHYSICS_DT
+  if SOLVERS[_WORKER["solver"]] is not None:
+    model.opt.iterations, model.opt.ls_iterations = SOLVERS[_WORKER["solver"]]
   data = mujoco.MjData(model)
   terrain = jax.tree.map(jnp.asarray, sim.terrain)
   robot.set_heights(model, sim.terrain.heights, env.grid)
@@ -257,6 +272,9 @@ def main(argv=None):
   p.add_argument("--horizon", type=int, default=None, help="policy steps (default: episode_length)")
   p.add_argument("--seed", type=int, default=123, help="PRNG seed of the starts (as eval.py)")
   p.add_argument("--workers", type=int, default=WORKERS, help="processes the episodes are spread over")
+  p.add_argument("--solver", choices=sorted(SOLVERS), default="converged",
+                 help="MuJoCo C's constraint solver: run to convergence (default) or at the model's "
+                      "3 iterations, as MJX runs it")
   p.add_argument("--record", action="store_true",
                  help="also store the results in --checkpoint's manifest.json (key 'native_c_replay')")
   p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
@@ -266,8 +284,8 @@ def main(argv=None):
   env = env_lib.BipedEnv(training_config.eval_env_config(manifest_cfg.env))
   horizon = args.horizon or int(manifest_cfg.ppo.episode_length)
   result = replay(env, policy, jax.random.PRNGKey(args.seed), args.episodes, horizon,
-                  args.workers)[0].summary()
-  result.update(policy=str(args.policy), seed=args.seed, horizon=horizon)
+                  args.workers, solver=args.solver)[0].summary()
+  result.update(policy=str(args.policy), seed=args.seed, horizon=horizon, solver=args.solver)
   results.report(f"native MuJoCo C replay on {env.config.terrain}", result, args.checkpoint,
              "native_c_replay", args.record, args.json)
   return 0
