@@ -46,7 +46,8 @@ TARGET = dict(
         assist=dict(level=0.5),
         curriculum=dict(difficulty=0.0, difficulty_step=0.1)),
     ppo=dict(
-        num_timesteps=24_000_000,   # the 4 CPU-hour budget at ~1,700 env steps/s
+        # The 4 CPU-hour budget: the run trained at 1.8-2.8k env steps/s, evaluations included.
+        num_timesteps=30_000_000,
         # 10 s: the 5.1-6.1 m to the goal take 6.1-7.4 s at the gait's 0.83 m/s.
         episode_length=600,
         num_eval_envs=64,
