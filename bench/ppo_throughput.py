@@ -5,26 +5,31 @@ Each setting runs in its own process (JAX fixes its CPU device count when it sta
 on the run config's training env (training/ppo.py wrap: vmap, guided assistance, auto-reset):
   * physics: env steps/s with random actions and depth off;
   * env: the same with the 20 Hz batched depth image;
-  * ppo: env steps/s of brax...ppo.train on that env and config after compilation (the time
-    between its last two epochs, evaluations off).
+  * ppo: env steps/s of brax...ppo.train on that env and config after compilation (every epoch
+    after the first, evaluations off; one epoch alone varied by 10% between runs).
 From these: the share of a PPO epoch spent in physics, in depth, and in the networks and the update
 (everything PPO adds to stepping the env). The parent process times native MuJoCo C on the same
 model (`mujoco.rollout`, one thread, the env's start pose and small random torques) for the ratio
 PPO physics steps/s (env steps/s x substeps) / C steps/s.
 
 Settings: "one device" (the training loop as it ran), "N devices" (XLA's CPU backend split into N
-host devices; Brax's PPO pmaps its envs and gradient over them, one device per core).
+host devices; Brax's PPO pmaps its envs and gradient over them, one device per core). With
+`--before REV` the first setting runs the code of git revision REV (checked out into a temporary
+worktree) on one device, the rest this checkout's: a before/after of a change in one run.
 The last stdout line is a JSON object with every setting and the speed-up of each over the first.
 
   python bench/ppo_throughput.py [--kind walk|target] [--terrain jump] [--devices 1 2] [--epochs 3]
+                                 [--before REV]
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import pathlib
 import subprocess
 import sys
+import tempfile
 import time
 
 
@@ -34,8 +39,11 @@ def parse_args(argv=None):
   p.add_argument("--terrain", default=None, help="the target's terrain (with --kind target)")
   p.add_argument("--devices", type=int, nargs="+", default=[1, 2],
                  help="CPU device counts to compare, the first is the baseline")
-  p.add_argument("--epochs", type=int, default=3, help="PPO epochs per setting; the last is timed (>= 2)")
+  p.add_argument("--epochs", type=int, default=4,
+                 help="PPO epochs per setting; all but the first (which compiles) are timed (>= 2)")
   p.add_argument("--timeout", type=int, default=1800, help="seconds a setting may take")
+  p.add_argument("--before", default=None, metavar="REV",
+                 help="first time git revision REV's code on one device (a before/after in one run)")
   p.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)   # internal: one setting
   return p.parse_args(argv)
 
@@ -96,7 +104,7 @@ def worker(args) -> dict:
   ppo.train(environment=env_lib.BipedEnv(cfg.env), num_timesteps=args.epochs * per_epoch,
             num_evals=args.epochs + 1, run_evals=False, seed=0, progress_fn=on_progress,
             **training_ppo.ppo_kwargs(cfg))
-  (s1, t1), (s2, t2) = stamps[-2], stamps[-1]
+  (s1, t1), (s2, t2) = stamps[1], stamps[-1]   # stamps[0]: before training; [1]: after compiling
   rate = (s2 - s1) / (t2 - t1)
   # Seconds per env step of each part: physics alone, depth on top, PPO's networks and update.
   t_physics, t_env, t_ppo = 1 / physics, 1 / with_depth, 1 / rate
@@ -138,6 +146,37 @@ def c_steps_per_s(args, steps: int = 240, batch: int = 64) -> float:
   return batch * steps / (time.perf_counter() - t0)
 
 
+def checkout(repo: pathlib.Path, revision: str, where: pathlib.Path) -> pathlib.Path:
+  """A detached worktree of `revision` at `where` (a clear error for an unknown revision)."""
+  found = subprocess.run(["git", "-C", str(repo), "rev-parse", "--verify", f"{revision}^{{commit}}"],
+                         capture_output=True, text=True)
+  if found.returncode:
+    raise SystemExit(f"error: --before {revision!r} is not a git revision of {repo}")
+  subprocess.run(["git", "-C", str(repo), "worktree", "add", "--detach", str(where), revision],
+                 check=True, capture_output=True)
+  return where
+
+
+def run_setting(args, code: pathlib.Path, devices: int, name: str):
+  """One setting's worker (a fresh process on `devices` host devices, importing mjx_setup from the
+  checkout `code`); its result, or None if it ran past --timeout."""
+  env = {**os.environ, "PYTHONPATH": f"{code}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
+         "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} "
+                      f"--xla_force_host_platform_device_count={devices}".strip()}
+  cmd = [sys.executable, str(code / "bench" / "ppo_throughput.py"), "--worker", str(devices),
+         "--kind", args.kind, "--epochs", str(args.epochs)]
+  if args.terrain:
+    cmd += ["--terrain", args.terrain]
+  try:
+    out = subprocess.run(cmd, env=env, cwd=code, capture_output=True, text=True, timeout=args.timeout)
+  except subprocess.TimeoutExpired:
+    print(f"{name}: no result within {args.timeout} s (hung or too slow)", flush=True)
+    return None
+  if out.returncode:
+    raise SystemExit(f"error: the {name} setting failed:\n{out.stderr[-3000:]}")
+  return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def main(argv=None):
   args = parse_args(argv)
   if args.epochs < 2:
@@ -147,27 +186,26 @@ def main(argv=None):
     return
   os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
   c_rate = c_steps_per_s(args)
+  here = pathlib.Path(__file__).resolve().parents[1]
+  runs = [(args.before, 1)] if args.before else []
+  runs += [(None, n) for n in args.devices]
   settings = []
-  for n in args.devices:
-    env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} "
-                                      f"--xla_force_host_platform_device_count={n}".strip()}
-    cmd = [sys.executable, __file__, "--worker", str(n), "--kind", args.kind, "--epochs", str(args.epochs)]
-    if args.terrain:
-      cmd += ["--terrain", args.terrain]
-    try:
-      out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=args.timeout)
-    except subprocess.TimeoutExpired:
-      print(f"{n} device(s): no result within {args.timeout} s (hung or too slow)", flush=True)
-      settings.append({"devices": n, "ppo_env_steps_per_s": None, "timed_out_s": args.timeout})
-      continue
-    if out.returncode:
-      raise SystemExit(f"error: the {n}-device setting failed:\n{out.stderr[-3000:]}")
-    result = json.loads(out.stdout.strip().splitlines()[-1])
-    result["ppo_physics_over_c"] = round(result["ppo_env_steps_per_s"] * result["substeps"] / c_rate, 3)
-    settings.append(result)
-    print(f"{n} device(s): physics {result['physics_env_steps_per_s']:,.0f} | with depth "
-          f"{result['env_steps_per_s']:,.0f} | PPO {result['ppo_env_steps_per_s']:,.0f} env steps/s | "
-          f"shares {result['share']} | PPO physics / C {result['ppo_physics_over_c']:.3f}", flush=True)
+  with tempfile.TemporaryDirectory() as tmp:
+    for revision, n in runs:
+      code = here if revision is None else checkout(here, revision, pathlib.Path(tmp) / "before")
+      name = f"{n} device(s)" + (f" at {revision}" if revision else "")
+      result = run_setting(args, code, n, name)
+      if result is None:
+        settings.append({"devices": n, "revision": revision, "ppo_env_steps_per_s": None,
+                         "timed_out_s": args.timeout})
+        continue
+      result["revision"] = revision or "working tree"
+      result["ppo_physics_over_c"] = round(result["ppo_env_steps_per_s"] * result["substeps"] / c_rate, 3)
+      settings.append(result)
+      print(f"{name}: physics {result['physics_env_steps_per_s']:,.0f} | with depth "
+            f"{result['env_steps_per_s']:,.0f} | PPO {result['ppo_env_steps_per_s']:,.0f} env steps/s | "
+            f"shares {result['share']} | PPO physics / C {result['ppo_physics_over_c']:.3f}", flush=True)
+  subprocess.run(["git", "-C", str(here), "worktree", "prune"], capture_output=True)
   base = settings[0]["ppo_env_steps_per_s"]
   speedup = [round(s["ppo_env_steps_per_s"] / base, 3) if base and s["ppo_env_steps_per_s"] else None
              for s in settings]

@@ -94,7 +94,7 @@ def _terrain(types, starts, ends):
   return terrain_lib.Terrain(heights=jnp.zeros((2, 2)), artifact_type=jnp.asarray(types, jnp.int32),
                              artifact_start=jnp.asarray(starts, jnp.float32),
                              artifact_end=jnp.asarray(ends, jnp.float32), goal_x=jnp.asarray(20.0),
-                             difficulty=jnp.asarray(1.0))
+                             difficulty=jnp.asarray(1.0), hfield=jnp.zeros(4))
 
 
 def test_tau_theta_needs_every_foot_point_past_the_artifact_and_both_feet_down():
@@ -158,18 +158,21 @@ def test_target_run_config_and_its_eval_env():
     training_config.run_config("fly")
 
 
-def test_a_target_without_its_own_motion_walks_on_its_reshaped_gait(monkeypatch):
-  """A target whose artifact has no keyframes (hurdles) follows the walk's gait as its file
-  reshapes it, with the walk reward paced by that gait, warm-started from the shipped walk."""
+@pytest.mark.parametrize("terrain", ["hurdles", "stairs"])
+def test_a_target_without_its_own_motion_walks_on_its_reshaped_gait(monkeypatch, terrain):
+  """A target whose artifact has no keyframes (hurdles, stairs) follows the walk's gait as its
+  file reshapes it, with the walk reward paced by that gait, warm-started from the shipped walk."""
   import dataclasses
+  import importlib
   from mjx_setup import paths
   from mjx_setup.artifacts import hurdles
-  cfg = training_config.run_config("target", "hurdles")
+  cfg = training_config.run_config("target", terrain)
   walk = training_config.run_config("walk")
+  gait = importlib.import_module(f"mjx_setup.artifacts.{terrain}").GAIT
   assert cfg.env.reference.motion == "walk"
   for key, value in cfg.env.reference.items():
-    assert value == hurdles.GAIT.get(key, walk.env.reference[key]), key
-  assert rewards.get("hurdles")[0] is rewards.walk
+    assert value == gait.get(key, walk.env.reference[key]), key
+  assert rewards.get(terrain)[0] is rewards.walk
   weights = cfg.env.reward.params
   assert weights.speed == pytest.approx(reference.speed(cfg.env.reference))
   assert {k: v for k, v in weights.items() if k != "speed"} == \

@@ -23,7 +23,35 @@ def profile(key, d, x, y, grid):
   return heights[None, :] * jnp.ones((y.shape[0], 1)), jnp.asarray(LENGTH)
 
 
+# The target walks on the walk's gait with a higher swing (thigh and knee flexed further mid-swing)
+# to lift its feet over each 0.17 m rise. The shipped walk, unchanged, covers 20% of the way over
+# full stairs on this gait, 17.5% on its own and 15.5% on the hurdles' (0.7, 1.2), where 70% of its
+# runs fell before the first step (64 starts each, seed 7).
+GAIT = dict(hip_lift=0.5, swing_knee=0.95)   # rad; the walk's 0.35, 0.7
+
+# The walk's reward at the walk's weights, as for the hurdles; success is the goal past the stairs.
+REWARD = ("walk", {})
+
+# The target's run config, the hurdles' recipe: from walking starts 0.5-1.5 m before the first
+# step, climb, cross the landing, descend and walk on to the goal 3 m past the last step. Stage 1
+# raises the steps from a 0.05 m rise under half the walk's assistance, stage 2 fades it.
+TARGET = dict(
+    init_checkpoint="assets/policies/walk/best",
+    env=dict(
+        start_x=(0.5, 1.5),
+        success="goal",
+        reference=GAIT,
+        assist=dict(level=0.5),
+        curriculum=dict(difficulty=0.0, difficulty_step=0.1)),
+    ppo=dict(
+        num_timesteps=30_000_000,
+        # 12 s: the 7.2-8.2 m to the goal take 8.7-9.9 s at the gait's 0.83 m/s.
+        episode_length=720,
+        num_eval_envs=64,
+        num_evals=24))
+
 ARTIFACT = Artifact(
     name="stairs", code=4, profile=profile, dimensions=dimensions, max_length=LENGTH,
     description="4 steps up and down, 0.17 m rise",
-    paper={"sequence_failures": {"all": (31, 65), "without_jump": (64, 49)}})
+    paper={"sequence_failures": {"all": (31, 65), "without_jump": (64, 49)}},
+    reward=REWARD, target=TARGET)

@@ -27,6 +27,18 @@ STATE_KEY, DEPTH_KEY = "state", "pixels/depth"
 MIN_STD = 0.001   # the tanh-Gaussian's smallest std (Brax's default)
 
 
+def average_pool(depth, p: int):
+  """(..., H, W, C) -> (..., H/p * W/p * C): the mean of each p x p block (rows, then columns).
+
+  A reshape and a mean, not `linen.avg_pool`: XLA:CPU's reduce_window took 2.7x as long for the
+  same numbers (5120 images, forward 11.1 vs 4.1 ms), and PPO pools every sample ~9 times."""
+  *batch, h, w, c = depth.shape
+  if h % p or w % p:
+    raise ValueError(f"depth_pool={p} must divide the depth image's {h}x{w} pixels")
+  blocks = depth.reshape(tuple(batch) + (h // p, p, w // p, p, c))
+  return blocks.mean(axis=(-4, -2)).reshape(tuple(batch) + (-1,))
+
+
 class StateDepthMLP(linen.Module):
   """MLP over [normalised state, dense(pooled depth)]."""
   layer_sizes: Sequence[int]
@@ -35,10 +47,7 @@ class StateDepthMLP(linen.Module):
 
   @linen.compact
   def __call__(self, state, depth):
-    p = self.depth_pool
-    batch = depth.shape[:-3]
-    pooled = linen.avg_pool(depth.reshape((-1,) + depth.shape[-3:]), (p, p), strides=(p, p))
-    pooled = pooled.reshape(batch + (-1,))
+    pooled = average_pool(depth, self.depth_pool)
     features = linen.swish(linen.Dense(self.depth_features, name="depth_encoder")(2.0 * pooled - 1.0))
     return brax_networks.MLP(layer_sizes=list(self.layer_sizes), activation=linen.swish,
                              kernel_init=jax.nn.initializers.lecun_uniform())(

@@ -333,7 +333,7 @@ class BipedEnv(Env):
     return data.replace(qfrc_applied=jnp.zeros_like(data.qfrc_applied))
 
   def _model_for(self, terrain: terrain_lib.Terrain):
-    return self.mjx_model.replace(hfield_data=terrain_lib.to_hfield_data(terrain.heights, self.grid))
+    return self.mjx_model.replace(hfield_data=terrain.hfield)
 
   def foot_contacts(self, data: mjx.Data):
     """(8,) contact flags of the sole spheres (robot_state.contact_flags)."""

@@ -2,8 +2,8 @@
 
 A terrain is a `Terrain` pytree: the heightfield heights in metres (nrow x ncol, rows along y,
 columns along x, MuJoCo's layout) plus its artifacts' metadata (type, start x, end x) and the goal x.
-Every env can carry its own terrain; `to_hfield_data` turns heights into MuJoCo's normalised
-`hfield_data`, which the env swaps into the MJX model per env.
+Every env can carry its own terrain; its heights in MuJoCo's normalised `hfield_data`
+(`to_hfield_data`) are made with them, once, and the env swaps them into the MJX model per env.
 
 Layout (x is the direction of travel, the robot starts facing +x):
   * the flat ground is at z = 0; gaps and the space between stepping stones drop to `GridSpec.z_low`
@@ -110,6 +110,10 @@ class Terrain:
   artifact_end: jax.Array    # (K,) x where it ends
   goal_x: jax.Array          # () x the robot must reach
   difficulty: jax.Array      # () the difficulty it was made with
+  # (nrow * ncol,) the heights as MuJoCo's hfield_data (to_hfield_data). Made once with them: built
+  # from the heights inside the step, they cost a copy of the batch's terrains every control step
+  # (43 vs 38 ms per control step of 256 envs' physics).
+  hfield: jax.Array
 
 
 def terrain_code(name: str) -> int:
@@ -164,7 +168,7 @@ def _build(key, kinds, difficulty, grid: GridSpec) -> Terrain:
   heights = jnp.clip(heights, grid.z_low, grid.z_high)
   return Terrain(heights=heights, artifact_type=jnp.asarray(kinds, jnp.int32),
                  artifact_start=jnp.stack(starts), artifact_end=ends,
-                 goal_x=ends[-1] + GOAL_MARGIN, difficulty=d)
+                 goal_x=ends[-1] + GOAL_MARGIN, difficulty=d, hfield=to_hfield_data(heights, grid))
 
 
 def make_single(key, kind, difficulty, grid: GridSpec = SINGLE_GRID) -> Terrain:

@@ -14,6 +14,7 @@ import time
 from typing import Optional
 
 import jax
+import jax.numpy as jnp
 import ml_collections
 from brax.envs.wrappers import training as brax_training
 from brax.training.agents.ppo import train as ppo
@@ -36,7 +37,32 @@ def wrap(env: env_lib.BipedEnv, episode_length: int = 1000, action_repeat: int =
   wrapped = brax_training.EpisodeWrapper(env_lib.vmapped(env), episode_length, action_repeat)
   if curriculum_lib.active(env.config):
     wrapped = curriculum_lib.GuidedCurriculumWrapper(wrapped)
-  return brax_training.AutoResetWrapper(wrapped)
+  return AutoResetWrapper(wrapped)
+
+
+class AutoResetWrapper(brax_training.AutoResetWrapper):
+  """Brax's auto-reset, less its select over the terrain, which a reset does not change.
+
+  A state's terrain is always its first state's: both are made at reset, and the curriculum
+  swaps a new one into the first state only of an env whose episode just ended, which this
+  wrapper then restores. So the terrain is taken from the first state as it is; Brax's
+  `jnp.where` over every leaf copied the batch's heights (256 x 26,361 floats) every step.
+  """
+
+  def step(self, state, action):
+    if "steps" in state.info:
+      state.info.update(steps=jnp.where(state.done, 0, state.info["steps"]))
+    state = self.env.step(state.replace(done=jnp.zeros_like(state.done)), action)
+    done = state.done > 0
+
+    def where_done(first, now):
+      return jnp.where(done.reshape(done.shape + (1,) * (now.ndim - done.ndim)), first, now)
+
+    first = state.info["first_pipeline_state"]
+    sim = jax.tree.map(where_done, first.replace(terrain=None),
+                       state.pipeline_state.replace(terrain=None))
+    obs = jax.tree.map(where_done, state.info["first_obs"], state.obs)
+    return state.replace(pipeline_state=sim.replace(terrain=first.terrain), obs=obs)
 
 
 def env_steps_per_update(p: ml_collections.ConfigDict) -> int:
@@ -75,7 +101,6 @@ def with_action_std(policy_params, std: float, trailing_outputs: int = 0):
   mean untouched. Used to lower a resumed run's exploration noise. `trailing_outputs` outputs after
   the (loc, scale) halves are left alone (the setup policy's switch logit: 1).
   """
-  import jax.numpy as jnp
   if not 0.001 < std:
     raise ValueError(f"action std must be > 0.001, got {std}")
   layer = networks.output_layer(policy_params)
