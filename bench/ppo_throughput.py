@@ -1,14 +1,15 @@
 """Training throughput: where a PPO iteration's time goes, and PPO's physics rate against native
 MuJoCo C, for each setting side by side in one run (a benchmark, not a test).
 
-Each setting runs in its own process (JAX fixes its CPU device count when it starts) and measures,
-on the run config's training env (training/ppo.py wrap: vmap, guided assistance, auto-reset):
-  * physics: env steps/s with random actions and depth off;
-  * env: the same with the 20 Hz batched depth image;
-  * ppo: env steps/s of brax...ppo.train on that env and config after compilation (every epoch
-    after the first, evaluations off; one epoch alone varied by 10% between runs).
-From these: the share of a PPO epoch spent in physics, in depth, and in the networks and the update
-(everything PPO adds to stepping the env). The parent process times native MuJoCo C on the same
+Each setting runs in its own process (JAX fixes its CPU device count when it starts) and times
+brax...ppo.train on the run config (its training env: vmap, batched depth, guided curriculum,
+auto-reset) after compilation, every epoch after the first, evaluations off (one epoch alone varied
+by 10% between runs), three times: as configured, with depth off, and with one update pass per
+batch instead of `num_updates_per_batch`. From the differences: the share of PPO's time spent on
+the depth images, on the update passes (the gradient steps over the batch), and the rest (physics,
+the env's own work and the rollout's policy). The env stepped alone with random actions, as this
+bench measured before, ran slower than PPO itself (its flailing robots make more contacts), which
+made the networks' share look like nothing. The parent process times native MuJoCo C on the same
 model (`mujoco.rollout`, one thread, the env's start pose and small random torques) for the ratio
 PPO physics steps/s (env steps/s x substeps) / C steps/s.
 
@@ -18,7 +19,7 @@ host devices; Brax's PPO pmaps its envs and gradient over them, one device per c
 worktree) on one device, the rest this checkout's: a before/after of a change in one run.
 The last stdout line is a JSON object with every setting and the speed-up of each over the first.
 
-  python bench/ppo_throughput.py [--kind walk|target] [--terrain jump] [--devices 1 2] [--epochs 3]
+  python bench/ppo_throughput.py [--kind walk|target] [--terrain jump] [--devices 1 2] [--epochs 4]
                                  [--before REV]
 """
 from __future__ import annotations
@@ -60,60 +61,44 @@ def worker(args) -> dict:
 
   from mjx_setup import cli
   from mjx_setup.sim import env as env_lib
+  from mjx_setup.training import config as training_config
   from mjx_setup.training import ppo as training_ppo
   cli.use_compilation_cache()
-  cfg = run_config(args)
-  p = cfg.ppo
-  devices = jax.local_device_count()
-  per_device = int(p.num_envs) // devices
-  unroll = int(p.unroll_length)
+  base = run_config(args)
 
-  def env_rate(depth: str) -> float:
-    env_cfg = cfg.env.copy_and_resolve_references()
-    env_cfg.depth = depth
-    wrapped = training_ppo.wrap(env_lib.BipedEnv(env_cfg), episode_length=int(p.episode_length))
-    action_size = wrapped.action_size
+  def ppo_rate(overrides: dict) -> float:
+    cfg = base.copy_and_resolve_references()
+    training_config.merge_config(cfg, overrides)
+    stamps = []
 
-    def rollout(state, key):
-      def body(state, k):
-        action = jax.random.uniform(k, (per_device, action_size), minval=-1, maxval=1)
-        return wrapped.step(state, action), None
-      return jax.lax.scan(body, state, jax.random.split(key, unroll))[0]
+    def on_progress(step, metrics):   # epoch ends only, not the training-episode metric logs
+      if not any(k.startswith("episode/") for k in metrics):
+        stamps.append((step, time.perf_counter()))
 
-    keys = jax.random.split(jax.random.PRNGKey(0), devices * per_device).reshape(devices, per_device, -1)
-    state = jax.pmap(wrapped.reset)(keys)
-    step = jax.pmap(rollout)
-    device_keys = lambda i: jax.random.split(jax.random.PRNGKey(i), devices)
-    state = jax.block_until_ready(step(state, device_keys(1)))
-    calls = 8
-    t0 = time.perf_counter()
-    for i in range(calls):
-      state = step(state, device_keys(2 + i))
-    jax.block_until_ready(state)
-    return calls * unroll * devices * per_device / (time.perf_counter() - t0)
+    per_epoch = training_ppo.env_steps_per_update(cfg.ppo)
+    ppo.train(environment=env_lib.BipedEnv(cfg.env), num_timesteps=args.epochs * per_epoch,
+              num_evals=args.epochs + 1, run_evals=False, seed=0, progress_fn=on_progress,
+              **training_ppo.ppo_kwargs(cfg))
+    (s1, t1), (s2, t2) = stamps[1], stamps[-1]   # stamps[0]: before training; [1]: compiled
+    return (s2 - s1) / (t2 - t1)
 
-  physics = env_rate("off")
-  with_depth = env_rate(cfg.env.depth)
-  stamps = []
-
-  def on_progress(step, metrics):   # epoch ends only, not the training-episode metric logs
-    if not any(k.startswith("episode/") for k in metrics):
-      stamps.append((step, time.perf_counter()))
-
-  per_epoch = training_ppo.env_steps_per_update(p)
-  ppo.train(environment=env_lib.BipedEnv(cfg.env), num_timesteps=args.epochs * per_epoch,
-            num_evals=args.epochs + 1, run_evals=False, seed=0, progress_fn=on_progress,
-            **training_ppo.ppo_kwargs(cfg))
-  (s1, t1), (s2, t2) = stamps[1], stamps[-1]   # stamps[0]: before training; [1]: after compiling
-  rate = (s2 - s1) / (t2 - t1)
-  # Seconds per env step of each part: physics alone, depth on top, PPO's networks and update.
-  t_physics, t_env, t_ppo = 1 / physics, 1 / with_depth, 1 / rate
-  return {"devices": devices, "num_envs": int(p.num_envs), "substeps": int(cfg.env.substeps),
-          "physics_env_steps_per_s": round(physics, 1), "env_steps_per_s": round(with_depth, 1),
-          "ppo_env_steps_per_s": round(rate, 1),
-          "share": {"physics": round(t_physics / t_ppo, 3),
-                    "depth": round(max(t_env - t_physics, 0.0) / t_ppo, 3),
-                    "networks_and_update": round(max(t_ppo - t_env, 0.0) / t_ppo, 3)}}
+  updates = int(base.ppo.num_updates_per_batch)
+  if updates < 2:
+    raise SystemExit("error: the run config has one update pass per batch; the bench removes all but one")
+  full = ppo_rate({})
+  no_depth = ppo_rate({"env": {"depth": "off"}})
+  one_update = ppo_rate({"ppo": {"num_updates_per_batch": 1}})
+  # Seconds per env step: all of PPO; less the depth images; less all update passes but one (the
+  # passes cost the same each, so all of them cost updates / (updates - 1) times the difference).
+  t, t_no_depth, t_one = 1 / full, 1 / no_depth, 1 / one_update
+  update = (t - t_one) * updates / (updates - 1)
+  depth = t - t_no_depth
+  return {"devices": jax.local_device_count(), "num_envs": int(base.ppo.num_envs),
+          "substeps": int(base.env.substeps), "ppo_env_steps_per_s": round(full, 1),
+          "ppo_env_steps_per_s_depth_off": round(no_depth, 1),
+          "ppo_env_steps_per_s_one_update": round(one_update, 1),
+          "share": {"depth": round(depth / t, 3), "update": round(update / t, 3),
+                    "physics_env_and_rollout": round((t - depth - update) / t, 3)}}
 
 
 def c_steps_per_s(args, steps: int = 240, batch: int = 64) -> float:
@@ -163,7 +148,8 @@ def run_setting(args, code: pathlib.Path, devices: int, name: str):
   env = {**os.environ, "PYTHONPATH": f"{code}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
          "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} "
                       f"--xla_force_host_platform_device_count={devices}".strip()}
-  cmd = [sys.executable, str(code / "bench" / "ppo_throughput.py"), "--worker", str(devices),
+  # This file's worker, with the mjx_setup of `code` first on the path.
+  cmd = [sys.executable, str(pathlib.Path(__file__).resolve()), "--worker", str(devices),
          "--kind", args.kind, "--epochs", str(args.epochs)]
   if args.terrain:
     cmd += ["--terrain", args.terrain]
@@ -202,9 +188,10 @@ def main(argv=None):
       result["revision"] = revision or "working tree"
       result["ppo_physics_over_c"] = round(result["ppo_env_steps_per_s"] * result["substeps"] / c_rate, 3)
       settings.append(result)
-      print(f"{name}: physics {result['physics_env_steps_per_s']:,.0f} | with depth "
-            f"{result['env_steps_per_s']:,.0f} | PPO {result['ppo_env_steps_per_s']:,.0f} env steps/s | "
-            f"shares {result['share']} | PPO physics / C {result['ppo_physics_over_c']:.3f}", flush=True)
+      print(f"{name}: PPO {result['ppo_env_steps_per_s']:,.0f} env steps/s (depth off "
+            f"{result['ppo_env_steps_per_s_depth_off']:,.0f}, one update pass "
+            f"{result['ppo_env_steps_per_s_one_update']:,.0f}) | shares {result['share']} | "
+            f"PPO physics / C {result['ppo_physics_over_c']:.3f}", flush=True)
   subprocess.run(["git", "-C", str(here), "worktree", "prune"], capture_output=True)
   base = settings[0]["ppo_env_steps_per_s"]
   speedup = [round(s["ppo_env_steps_per_s"] / base, 3) if base and s["ppo_env_steps_per_s"] else None

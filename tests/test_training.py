@@ -172,6 +172,28 @@ def test_resume_keeps_curriculum_levels_only_where_the_curriculum_moves_them():
   assert (cfg.assist.level, cfg.curriculum.difficulty, cfg.curriculum.push) == (0.0, 0.5, 0.0)
 
 
+def test_the_auto_reset_keeping_the_terrain_matches_brax_s():
+  """training.ppo's AutoResetWrapper takes the terrain from the first state without a select: the
+  same states as Brax's wrapper, through episodes that end (by timeout, every 3 steps) and restart
+  on a new terrain from the curriculum (a failure lowers the difficulty)."""
+  from brax.envs.wrappers import training as brax_training
+  cfg = training_config.run_config("target", "hurdles")
+  cfg.env.depth = "off"
+  cfg.env.curriculum.difficulty = 0.5
+  ours = training_ppo.wrap(env_lib.BipedEnv(cfg.env), episode_length=3)
+  braxs = brax_training.AutoResetWrapper(ours.env)
+  keys = jax.random.split(jax.random.PRNGKey(0), 2)
+  zeros = jax.numpy.zeros((2, ours.action_size))
+  states = [jax.jit(w.reset)(keys) for w in (ours, braxs)]
+  steps = [jax.jit(w.step) for w in (ours, braxs)]
+  for _ in range(7):
+    states = [step(state, zeros) for step, state in zip(steps, states)]
+    mine, theirs = (jax.tree.map(np.asarray, (s.pipeline_state, s.obs)) for s in states)
+    jax.tree.map(np.testing.assert_array_equal, mine, theirs)
+  difficulty = np.asarray(states[0].pipeline_state.terrain.difficulty)
+  assert np.allclose(difficulty, 0.4)   # two timeouts: the terrain was swapped twice
+
+
 def test_failed_runs_are_placed_by_where_the_base_ended():
   n = 4
   episodes = rollouts.Episodes(

@@ -26,6 +26,23 @@ def box(x, lo, hi):
   return ((x >= lo) & (x < hi)).astype(jnp.float32)
 
 
+def walking_target(gait: dict, episode_length: int) -> dict:
+  """The run config (Artifact.target) of a target that walks over its artifact on the walk's gait
+  as `gait` reshapes it (reference overrides), the hurdles' recipe (docs/training.md, "Walking
+  targets"): warm-started from the shipped walk's normaliser, policy and value; from walking starts
+  0.5-1.5 m before the artifact to the goal 3 m past it (success is that goal: a robot walking on
+  has both feet down only in double support, so tau_theta held for settle_steps rarely holds);
+  stage 1 of the guided curriculum raises the artifact from difficulty 0 under half the walk's
+  assistance (the warm-started walk already balances), stage 2 fades it. The budget, 4 CPU-hours,
+  held 30M env steps at the hurdles run's 1.8-2.8k env steps/s, evaluations included."""
+  return dict(
+      init_checkpoint="assets/policies/walk/best",
+      env=dict(start_x=(0.5, 1.5), success="goal", reference=gait, assist=dict(level=0.5),
+               curriculum=dict(difficulty=0.0, difficulty_step=0.1)),
+      ppo=dict(num_timesteps=30_000_000, episode_length=episode_length, num_eval_envs=64,
+               num_evals=24))
+
+
 @dataclasses.dataclass(frozen=True)
 class Keyframes:
   """An expert motion through keyframes, interpolated linearly (sim/keyframes.py plays it): both

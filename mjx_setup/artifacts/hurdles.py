@@ -1,7 +1,7 @@
 """Hurdles: two walls 0.1 m thick, 0.05 + 0.15 d m high (0.2 m at d = 1), 1.5 m apart (ours)."""
 import jax.numpy as jnp
 
-from mjx_setup.artifacts.base import Artifact, box
+from mjx_setup.artifacts.base import Artifact, box, walking_target
 
 HEIGHT = (0.05, 0.15)
 THICKNESS, SPACING = 0.1, 1.5
@@ -28,30 +28,12 @@ GAIT = dict(hip_lift=0.7, swing_knee=1.2)   # rad; the walk's 0.35, 0.7
 # reaching the goal past both walls is the success rule (TARGET), not a term.
 REWARD = ("walk", {})
 
-# The target's run config: from walking starts 0.5-1.5 m before the first wall, step over both and
-# walk on to the goal 3 m past them. Success is that goal, not tau_theta held for settle_steps: a
-# robot walking on has both feet down only in double support, and under half assistance the
-# warm-started walk fell in none of its first 1M steps' episodes but settled in 13% of them, so
-# stage 1 never raised the walls. The hurdles' target keeps control after them (hands_back False):
-# tau_theta has no role for it.
-TARGET = dict(
-    # Warm start: the shipped walk's normaliser, policy and value (docs/training.md).
-    init_checkpoint="assets/policies/walk/best",
-    env=dict(
-        start_x=(0.5, 1.5),
-        success="goal",
-        reference=GAIT,
-        # Guided curriculum: stage 1 raises the walls from 0.05 m under half the walk's
-        # assistance, stage 2 fades it. Half, not full: the warm-started walk already balances.
-        assist=dict(level=0.5),
-        curriculum=dict(difficulty=0.0, difficulty_step=0.1)),
-    ppo=dict(
-        # The 4 CPU-hour budget: the run trained at 1.8-2.8k env steps/s, evaluations included.
-        num_timesteps=30_000_000,
-        # 10 s: the 5.1-6.1 m to the goal take 6.1-7.4 s at the gait's 0.83 m/s.
-        episode_length=600,
-        num_eval_envs=64,
-        num_evals=24))
+# The target's run config: the walking targets' recipe (base.walking_target), episodes of 10 s: the
+# 5.1-6.1 m to the goal take 6.1-7.4 s at the gait's 0.83 m/s. The warm-started walk under half
+# assistance fell in none of its first 1M steps' episodes at the lowest walls but settled in only
+# 13% of them, so stage 1 never raised the walls under tau_theta: success is the goal. The hurdles'
+# target keeps control after them (hands_back False): tau_theta has no role for it.
+TARGET = walking_target(GAIT, episode_length=600)
 
 ARTIFACT = Artifact(
     name="hurdles", code=3, profile=profile, dimensions=dimensions, max_length=SPACING + THICKNESS,

@@ -2,7 +2,7 @@
 stair, at d = 1), tread 0.35 m (ours)."""
 import jax.numpy as jnp
 
-from mjx_setup.artifacts.base import Artifact, box
+from mjx_setup.artifacts.base import Artifact, box, walking_target
 
 RISE = (0.05, 0.12)
 TREAD, LANDING, STEPS = 0.35, 0.9, 4
@@ -32,23 +32,9 @@ GAIT = dict(hip_lift=0.5, swing_knee=0.95)   # rad; the walk's 0.35, 0.7
 # The walk's reward at the walk's weights, as for the hurdles; success is the goal past the stairs.
 REWARD = ("walk", {})
 
-# The target's run config, the hurdles' recipe: from walking starts 0.5-1.5 m before the first
-# step, climb, cross the landing, descend and walk on to the goal 3 m past the last step. Stage 1
-# raises the steps from a 0.05 m rise under half the walk's assistance, stage 2 fades it.
-TARGET = dict(
-    init_checkpoint="assets/policies/walk/best",
-    env=dict(
-        start_x=(0.5, 1.5),
-        success="goal",
-        reference=GAIT,
-        assist=dict(level=0.5),
-        curriculum=dict(difficulty=0.0, difficulty_step=0.1)),
-    ppo=dict(
-        num_timesteps=30_000_000,
-        # 12 s: the 7.2-8.2 m to the goal take 8.7-9.9 s at the gait's 0.83 m/s.
-        episode_length=720,
-        num_eval_envs=64,
-        num_evals=24))
+# The target's run config: the walking targets' recipe (base.walking_target), episodes of 12 s: the
+# 7.2-8.2 m from the starts to the goal take 8.7-9.9 s at the gait's 0.83 m/s.
+TARGET = walking_target(GAIT, episode_length=720)
 
 ARTIFACT = Artifact(
     name="stairs", code=4, profile=profile, dimensions=dimensions, max_length=LENGTH,
