@@ -152,8 +152,8 @@ def test_target_run_config_and_its_eval_env():
   assert curriculum.active(cfg.env)
   judged = training_config.eval_env_config(cfg.env)
   assert judged.difficulty == 1.0 and judged.assist.level == 0.0 and not curriculum.active(judged)
-  with pytest.raises(ValueError, match="'stairs'"):
-    training_config.run_config("target", "stairs")
+  with pytest.raises(ValueError, match="'flat'"):    # flat ground is the walk's, never a target's
+    training_config.run_config("target", "flat")
   with pytest.raises(ValueError, match="'fly'"):
     training_config.run_config("fly")
 
