@@ -30,7 +30,8 @@ def parse_args(argv=None):
                       "target = a terrain's target policy; setup = a terrain's setup policy "
                       "between the walk and target policies (target and setup need --terrain)")
   p.add_argument("--terrain", default=None,
-                 help="target, setup: the terrain (jump)")
+                 help="target, setup: the terrain, an artifact whose file declares a target "
+                      "(e.g. jump; any other name lists them)")
   p.add_argument("--run-dir", "--out", dest="out", type=pathlib.Path, default=None,
                  help="run directory (default runs/walk, runs/target_<terrain>, runs/setup_<terrain>); "
                       "a directory that holds a run is never written over: --resume continues it")

@@ -158,9 +158,10 @@ def test_target_run_config_and_its_eval_env():
     training_config.run_config("fly")
 
 
-@pytest.mark.parametrize("terrain", ["hurdles", "stairs"])
+@pytest.mark.parametrize("terrain", [a.name for a in artifacts.ARTIFACTS
+                                     if a.target is not None and a.motion is None])
 def test_a_target_without_its_own_motion_walks_on_its_reshaped_gait(monkeypatch, terrain):
-  """A target whose artifact has no keyframes (hurdles, stairs) follows the walk's gait as its
+  """A target whose artifact has no keyframes (a walking target) follows the walk's gait as its
   file reshapes it, with the walk reward paced by that gait, warm-started from the shipped walk."""
   import dataclasses
   import importlib

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_setup.artifacts.base import Artifact, box
+from mjx_setup.artifacts.base import Artifact, box, walking_target
 
 FIELD_LENGTH = 2.4
 SIDE = (0.5, -0.2)
@@ -35,7 +35,23 @@ def profile(key, d, x, y, grid):
   return box(x, 0.0, FIELD_LENGTH)[None, :] * stones, jnp.asarray(FIELD_LENGTH)
 
 
+# The target walks on the walk's own gait. The shipped walk, unchanged, reaches the goal past the
+# widest stones (d = 0) in 15.6% of its runs and covers 57.9% of the way; at d = 0.5 and 1 every
+# run falls on the field (35.1% and 30.3% covered; 64 starts each, seed 7). Steps of 0.49 m, near
+# the full field's 0.5 m pitch (hip amplitude 0.3 rad, period 1 s), covered less at d = 1 (28.7%).
+# At d = 1, walking straight, some contact line of each sole lies over a stone for only 56% of the
+# field's lateral offsets: the target must step sideways too (docs/training.md, "Walking targets").
+GAIT = {}
+
+# The walk's reward at the walk's weights, as for the hurdles; success is the goal past the field.
+REWARD = ("walk", {})
+
+# The target's run config: the walking targets' recipe (base.walking_target), episodes of 12 s: the
+# 5.9-6.9 m from the starts to the goal take 7.2-8.4 s at the gait's 0.82 m/s, and the field slows it.
+TARGET = walking_target(GAIT, episode_length=720)
+
 ARTIFACT = Artifact(
     name="stones", code=5, profile=profile, dimensions=dimensions, max_length=FIELD_LENGTH,
     description="a 2.4 m field of stepping stones",
-    paper={"sequence_failures": {"all": (86, 96), "without_jump": (142, 90)}})
+    paper={"sequence_failures": {"all": (86, 96), "without_jump": (142, 90)}},
+    reward=REWARD, target=TARGET)
