@@ -254,7 +254,7 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["train.py", "walk", "--config", "no/such.json"], "config file not found: no/such.json"),
-    (["train.py", "target", "--terrain", "gaps"], "no target policy for terrain 'gaps'"),
+    (["train.py", "target", "--terrain", "flat"], "no target policy for terrain 'flat'"),
     (["train.py", "target"], "target needs --terrain"),
     (["eval.py", "target", "--terrain", "jump", "--value-check"], "--value-check needs --walk-checkpoint"),
     (["eval.py", "walk", "--checkpoint", "no/such/dir"], "no checkpoint at no/such/dir"),
@@ -266,7 +266,7 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
     (["-m", "mjx_setup.policies.export", "--checkpoint", "no/such/dir", "--out", "/tmp/x"],
      "no checkpoint at no/such/dir"),
     (["-m", "mjx_setup.evaluation.replay", "--policy", "no/such.npz"], "exported policy not found: no/such.npz"),
-    (["eval.py", "single", "--terrain", "gaps"], "unknown terrain 'gaps' for single"),
+    (["eval.py", "single", "--terrain", "flat"], "unknown terrain 'flat' for single"),
     (["eval.py", "export", "--backend", "c"], "--backend c is built for walk, target, single and sequence, not for export"),
     (["eval.py", "walk", "--c-solver", "model"], "--c-solver goes with --backend c, not --backend mjx"),
     (["eval.py", "sequence", "--without", "ramps"], "unknown artifact 'ramps' in --without"),
