@@ -62,7 +62,8 @@ def parse_args(argv=None):
                       "export: every role of the switching system to NumPy and ONNX, checked "
                       "against JAX, with system.json (roles, rules, action law; --out, default "
                       "exported/)")
-  p.add_argument("--terrain", default=None, help="target, single: the terrain, an artifact whose file declares a target "
+  p.add_argument("--terrain", default=None,
+                 help="target, single: the terrain, an artifact whose file declares a target "
                       "(default jump; any other name lists them)")
   p.add_argument("--checkpoint", type=pathlib.Path, default=None,
                  help="checkpoint directory (with manifest.json and params/); default the shipped "

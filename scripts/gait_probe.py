@@ -6,10 +6,11 @@ over its artifact, in the target's evaluation env (no assistance, the goal 3 m p
 
 Each GAIT is a JSON object of gait overrides (sim/reference.py default_params: hip_amplitude,
 period, hip_lift, swing_knee, ...) applied over the artifact file's own GAIT; '{}' is the file's
-gait. The walk reward's pace follows the gait, as in the target's run config. The walk's actions
-are PD offsets around the gait, so the same policy steps differently on each. Prints one line per
-gait: success, distance, falls and where the failed runs ended (before, over or past the artifact).
-The artifact files' GAIT comments cite this script's numbers (64 starts, seed 7).
+gait. The walk reward's pace and height follow the gait, as in the target's run config. The
+walk's actions are PD offsets around the gait, so the same policy steps differently on each.
+Prints one line per gait: success, distance, falls and where the failed runs ended (before, over
+or past the artifact). The artifact files' GAIT comments cite this script's numbers (64 starts,
+seed 7).
 """
 from __future__ import annotations
 
@@ -46,7 +47,6 @@ def main(argv=None):
   from mjx_setup import artifacts
   from mjx_setup.policies import saved
   from mjx_setup.sim import env as env_lib
-  from mjx_setup.sim import reference
   from mjx_setup.sim import rollouts
   from mjx_setup.training import config as training_config
   if args.terrain not in training_config.TARGET_TERRAINS or artifacts.get(args.terrain).motion:
@@ -60,12 +60,12 @@ def main(argv=None):
       raise SystemExit(f"unknown gait parameter(s) {sorted(unknown)}; known: {sorted(cfg.env.reference.keys())}")
     cfg.env.reference.update(gait)
     cfg.env.difficulty = args.difficulty
-    cfg.env.reward.params.speed = reference.speed(cfg.env.reference)
+    training_config.pace_walk_reward(cfg.env, artifacts.get(args.terrain))
     env = env_lib.BipedEnv(training_config.eval_env_config(cfg.env))
     episodes = rollouts.rollout(env, policy, jax.random.PRNGKey(args.seed), args.episodes,
                                 args.horizon or int(cfg.ppo.episode_length))
     print(json.dumps(dict(terrain=args.terrain, difficulty=args.difficulty, gait=gait,
-                          speed=round(reference.speed(cfg.env.reference), 3),
+                          speed=round(float(cfg.env.reward.params.speed), 3),
                           **episodes.summary(), failed_where=episodes.failed_where())), flush=True)
 
 

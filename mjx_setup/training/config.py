@@ -88,11 +88,7 @@ def run_config(kind: str = "walk", terrain: Optional[str] = None) -> ml_collecti
     env.reference = reference_lib.motion_params(terrain if artifact.motion else "walk")
     env.actuation.mode = "pd_residual"
     merge_config(cfg, artifact.target)
-    if artifact.reward[0] == "walk":
-      # The walk reward's pace and height are the gait's, as reshaped, unless the file sets them.
-      weights = artifact.reward[1]
-      env.reward.params.speed = weights.get("speed", reference_lib.speed(env.reference))
-      env.reward.params.base_height = weights.get("base_height", env.reference.base_height)
+    pace_walk_reward(env, artifact)
   if kind == "walk":
     # The paper's walk policy: flat ground, following the expert motion. Actions are PD offsets
     # from the expert motion (actuation.py says why). Guided assistance holds the base up, level
@@ -115,6 +111,15 @@ def run_config(kind: str = "walk", terrain: Optional[str] = None) -> ml_collecti
     ppo_cfg.num_evals = 16            # an eval (64 x 1200 steps) costs ~1 min here: every ~1M steps
     cfg.terrain = env.terrain
   return cfg
+
+
+def pace_walk_reward(env: ml_collections.ConfigDict, artifact) -> None:
+  """A walking target's reward (the walk's terms) takes its pace and height from env.reference,
+  the gait as reshaped, unless the artifact file's weights set them."""
+  if artifact.reward[0] == "walk":
+    weights = artifact.reward[1]
+    env.reward.params.speed = weights.get("speed", reference_lib.speed(env.reference))
+    env.reward.params.base_height = weights.get("base_height", env.reference.base_height)
 
 
 def eval_env_config(env_cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
