@@ -106,7 +106,8 @@ def parse_args(argv=None):
                  help="single, sequence: once a target hands back, steer the walk policy's hip-yaw targets "
                       "toward the course heading, STANCE (stance leg) and SWING (swing leg) rad "
                       "per rad of heading, both >= 0 (not in the paper; default: the setup run's "
-                      "config, 0 0 = off; docs/training.md \"Heading hold\")")
+                      "config, 0 0 = off; docs/training.md \"Heading hold\"); target: steer the "
+                      "target policy alone the same way, throughout (default off)")
   p.add_argument("--start-x-from", choices=("base", "feet"), default=None,
                  help="single: what the paper's start distance (0-2.2 m before the block) measures: "
                       "'base', the base's x (the nearest ~0.24 m of starts then stand the robot on "
@@ -151,6 +152,7 @@ def main(argv=None):
   from mjx_setup.evaluation import results
   from mjx_setup.policies import saved
   from mjx_setup.sim import env as env_lib
+  from mjx_setup.sim import actuation
   from mjx_setup.sim import reference
   from mjx_setup.sim import rollouts
   from mjx_setup.training import config as training_config
@@ -188,9 +190,13 @@ def main(argv=None):
   if args.assist and args.walk_checkpoint is not None:
     raise ValueError("--assist applies to the policy alone, not to the No Setup row "
                      "(--walk-checkpoint)")
-  for flag, value in (("--heading-hold", args.heading_hold), ("--start-x-from", args.start_x_from)):
-    if value is not None and args.kind != "single":
-      raise ValueError(f"{flag} goes with single, not {args.kind}")
+  if args.start_x_from is not None and args.kind != "single":
+    raise ValueError(f"--start-x-from goes with single, not {args.kind}")
+  if args.heading_hold is not None and args.kind == "walk":
+    raise ValueError("--heading-hold goes with target, single or sequence, not walk")
+  if args.heading_hold is not None and (args.walk_checkpoint is not None or args.backend == "c"):
+    raise ValueError("--heading-hold with target steers the target policy alone in MJX, "
+                     "without --walk-checkpoint or --backend c")
   if args.kind == "walk" and args.walk_checkpoint is not None:
     raise ValueError("--walk-checkpoint goes with target (the No Setup Policy row), not walk")
   checkpoint = args.checkpoint or paths.shipped(args.kind, args.terrain)
@@ -199,7 +205,13 @@ def main(argv=None):
   if trained_as != args.kind or (args.kind == "target" and cfg.env.terrain != args.terrain):
     raise ValueError(f"{checkpoint} holds a {trained_as} policy for terrain {cfg.env.terrain!r}, "
                      f"not a {args.kind} policy{' for ' + repr(args.terrain) if args.terrain else ''}")
-  env = env_lib.BipedEnv(training_config.eval_env_config(cfg.env))   # full terrain, no curriculum
+  env_cfg = training_config.eval_env_config(cfg.env)   # full terrain, no curriculum
+  if args.heading_hold is not None:
+    # The policy's env has no roles (state.info["role"]), so the hold steers whatever acts.
+    env_cfg.heading_hold = dict(stance=float(args.heading_hold[0]), swing=float(args.heading_hold[1]),
+                                from_handback=False)
+    actuation.check_heading_hold(env_cfg.heading_hold, env_cfg.actuation)
+  env = env_lib.BipedEnv(env_cfg)
   horizon = args.horizon or int(cfg.ppo.episode_length)
   assist = {"assist": jax.numpy.full((args.episodes,), args.assist)} if args.assist else None
   if args.backend == "c":
@@ -216,7 +228,9 @@ def main(argv=None):
   result = episodes.summary()
   if args.kind == "target":
     result["failed_where"] = episodes.failed_where()
-    print(f"failed runs, by where the base ended: {where(result['failed_where'], args.terrain)}")
+    result["failed_at_the_side"] = round(100.0 * float(episodes.at_the_side(env.grid.width / 2).mean()), 1)
+    print(f"failed runs, by where the base ended: {where(result['failed_where'], args.terrain)}; "
+          f"{result['failed_at_the_side']:.1f}% at the field's side (walked off course)")
   pictures(args, env.grid, episodes)
   result.update(checkpoint=str(checkpoint), env_steps=manifest.get("env_steps"),
                 terrain=cfg.env.terrain, seed=args.seed, horizon=horizon, engine=engine())
@@ -244,6 +258,10 @@ def main(argv=None):
                "evaluation_stochastic" if args.stochastic else "evaluation")
   title = (f"{args.kind} on {cfg.env.terrain} ({result['actions']} actions"
            + (", native MuJoCo C)" if args.backend == "c" else ")"))
+  if args.heading_hold is not None:
+    result.update(heading_hold=list(args.heading_hold))
+    record_as += "_heading_hold"
+    title += f" with a heading hold {args.heading_hold[0]:g} / {args.heading_hold[1]:g} (not in the paper)"
   if args.assist:
     result.update(assist=args.assist)
     record_as += f"_assist{args.assist:g}"

@@ -85,7 +85,8 @@ def parse_args(argv=None):
                  help="setup: once the target hands back, steer the walk policy's hip-yaw targets "
                       "toward the course heading, STANCE (stance leg) and SWING (swing leg) rad "
                       "per rad of heading, both >= 0 (not in the paper; default 0 0, off; docs/training.md "
-                      "\"Heading hold\")")
+                      "\"Heading hold\"); target: steer the target policy the same way, throughout, "
+                      "in training and in its evaluations")
   p.add_argument("--start-x-from", default=None, choices=("base", "feet"),
                  help="setup: what the paper's start distance (0-2.2 m before the block) measures, "
                       "in training and its evaluations: the base's x (default) or the gap from the "
@@ -170,7 +171,7 @@ def main(argv=None):
     raise ValueError(f"{args.kind} needs --terrain (one of: {', '.join(training_config.TARGET_TERRAINS)})")
   if args.kind != "setup":
     for flag in ("walk_checkpoint", "target_checkpoint", "reward", "no_init", "gait_control",
-                 "gait_scales", "heading_hold", "start_x_from", "no_extended_reward", "extend_until",
+                 "gait_scales", "start_x_from", "no_extended_reward", "extend_until",
                  "reset_switch_prob"):
       if getattr(args, flag) not in (None, False):
         raise ValueError(f"--{flag.replace('_', '-')} applies to setup only")
@@ -193,6 +194,14 @@ def main(argv=None):
     if value is not None:
       cfg.ppo[key] = value
   set_run_limits(cfg, args)
+  if args.heading_hold is not None:
+    if args.kind != "target":
+      raise ValueError("--heading-hold applies to target and setup")
+    from mjx_setup.sim import actuation
+    # A target's env has no roles (state.info["role"]): the hold steers the target itself.
+    cfg.env.heading_hold = dict(stance=float(args.heading_hold[0]), swing=float(args.heading_hold[1]),
+                                from_handback=False)
+    actuation.check_heading_hold(cfg.env.heading_hold, cfg.env.actuation)
   if args.init_from is not None:
     if args.resume:
       raise ValueError("--init-from starts a new run; --resume continues one from its own checkpoint")

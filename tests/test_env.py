@@ -284,6 +284,11 @@ def test_heading_hold_steers_only_the_walk_role_and_only_when_turned():
   np.testing.assert_array_equal(qpos_after(turned, controller.DEFAULT, returned=False), unsteered)
   np.testing.assert_array_equal(qpos_after(facing, controller.DEFAULT),
                                 qpos_after(facing, controller.SETUP))
+  # Held throughout (from_handback False, a target's own env, with no roles in its info): steered
+  # as the walk after a hand-back is.
+  cfg.heading_hold.from_handback = False
+  throughout = jax.jit(E.BipedEnv(cfg).step)(turned, jnp.zeros(12)).pipeline_state.data.qpos
+  np.testing.assert_allclose(np.asarray(throughout), qpos_after(turned, controller.DEFAULT), atol=1e-6)
   with pytest.raises(ValueError, match="'torque'"):
     E.make(heading_hold=dict(stance=0.2, swing=0.0))
 

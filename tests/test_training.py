@@ -154,6 +154,10 @@ def test_eval_runs_the_checkpoint_in_one_batch(run):
   assert summary["episodes"] == 6 and 0.0 <= summary["distance"] <= 100.0
   assert episodes.steps.max() <= 30
   assert sum(episodes.failed_where().values()) == pytest.approx(100.0 - summary["success"], abs=0.2)
+  # Walked off course: failed runs that ended within SIDE_EDGE of the field's side, either side.
+  moved = episodes._replace(end_y=np.array([0.0, 2.2, -2.4, 0.0, 1.9, 2.1]),
+                            success=np.array([False, False, False, True, False, True]))
+  assert moved.at_the_side(2.5).tolist() == [False, True, True, False, False, False]
   # The rendered episode is the first success (else the one that got farthest), and its trajectory
   # is that episode's: it starts where that episode's reset put the robot.
   shown = episodes.shown
@@ -272,8 +276,16 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
     (["eval.py", "target", "--terrain", "jump", "--value-check"], "--value-check needs --walk-checkpoint"),
     (["eval.py", "walk", "--checkpoint", "no/such/dir"], "no checkpoint at no/such/dir"),
     (["eval.py", "target", "--terrain", "jump", "--assist", "1.5"], "--assist must be in [0, 1], got 1.5"),
-    (["eval.py", "walk", "--heading-hold", "0.2", "0.2"], "--heading-hold goes with single, not walk"),
+    (["eval.py", "walk", "--heading-hold", "0.2", "0.2"],
+     "--heading-hold goes with target, single or sequence, not walk"),
+    (["eval.py", "target", "--terrain", "jump", "--heading-hold", "0.2", "0.2", "--walk-checkpoint",
+      "assets/policies/walk/best"], "--heading-hold with target steers the target policy alone"),
+    (["eval.py", "target", "--terrain", "jump", "--heading-hold", "-0.1", "0"],
+     "heading_hold.stance must be >= 0 (rad per rad), got -0.1"),
     (["eval.py", "walk", "--start-x-from", "feet"], "--start-x-from goes with single, not walk"),
+    (["train.py", "walk", "--heading-hold", "0.2", "0.2"], "--heading-hold applies to target and setup"),
+    (["train.py", "target", "--terrain", "hurdles", "--heading-hold", "0", "-0.2", "--print-config"],
+     "heading_hold.swing must be >= 0 (rad per rad), got -0.2"),
     (["train.py", "setup", "--terrain", "jump", "--heading-hold", "-0.1", "0", "--print-config"],
      "heading_hold must be (stance, swing) gains >= 0, got (-0.1, 0.0)"),
     (["-m", "mjx_setup.policies.export", "--checkpoint", "no/such/dir", "--out", "/tmp/x"],

@@ -42,7 +42,6 @@ from mjx_setup.sim import terrain as terrain_lib
 START_BEFORE = 3.0   # m of flat ground from the start to the first artifact (base x)
 AFTER = 1.0          # m past an artifact's end its zone reaches (the landing and first steps)
 MIN_SPEED = 0.5      # m/s: the horizon lets a run this slow reach the goal
-EDGE = 0.5           # m from the field's side: a failed run that ended there walked off course
 ROWS = ("without_setup", "with_setup")
 ROW_NAMES = {"without_setup": "Without Setup Policies", "with_setup": "With Setup Policies"}
 # Tidd et al., Tables "multi_results" and "multi_results_no_jumps", 1000 runs (Success %, Distance %).
@@ -176,8 +175,8 @@ def zones(episodes) -> tuple:
 
 def summarise(episodes, switches: dict, serving: dict, grid) -> dict:
   """A row's results: success and distance %, failures by artifact and on flat ground (and how
-  many failed runs ended within EDGE m of the field's side: walked off course), and per artifact
-  the policies that served it, how many runs reached it and how many of those a target acted on."""
+  many failed runs walked off course, rollouts.Episodes.at_the_side), and per artifact the
+  policies that served it, how many runs reached it and how many of those a target acted on."""
   lo, hi = zones(episodes)
   failed = ~episodes.success
   end = episodes.end_x[:, None]
@@ -192,9 +191,8 @@ def summarise(episodes, switches: dict, serving: dict, grid) -> dict:
                "target_acted": int((targeted & reached & (kinds == n)).sum())}
            for n, s in serving.items()}
   summary = episodes.summary()
-  off_course = failed & (np.abs(episodes.end_y) > grid.width / 2 - EDGE)
   return {"success": summary["success"], "distance": summary["distance"], "fell": summary["fell"],
-          "failures": failures, "failed_at_the_side": int(off_course.sum()), "roles": roles}
+          "failures": failures, "failed_at_the_side": int(episodes.at_the_side(grid.width / 2).sum()), "roles": roles}
 
 
 def key_set(names) -> str:

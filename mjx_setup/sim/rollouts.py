@@ -21,6 +21,9 @@ from mjx_setup.sim import env as env_lib
 from mjx_setup.sim import robot_state
 
 
+SIDE_EDGE = 0.5   # m from the field's side: a failed run that ended there walked off course
+
+
 class Episodes(NamedTuple):
   success: np.ndarray    # (N,) bool
   distance: np.ndarray   # (N,) fraction of the start-to-goal length covered, in [0, 1]
@@ -57,6 +60,12 @@ class Episodes(NamedTuple):
     before, past = self.end_x < self.artifact_x, self.end_x >= self.artifact_end_x
     share = lambda mask: round(100.0 * float((failed & mask).mean()), 1)
     return {"before": share(before), "over": share(~before & ~past), "past": share(past)}
+
+  def at_the_side(self, half_width: float) -> np.ndarray:
+    """(N,) bool: failed runs whose base ended within SIDE_EDGE m of the field's side (|y| =
+    half_width), i.e. that walked off course (the state has no heading: a walker that turns
+    keeps going)."""
+    return ~self.success & (np.abs(self.end_y) > half_width - SIDE_EDGE)
 
 
 def where_rows(mask, x, y):
