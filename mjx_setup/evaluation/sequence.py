@@ -192,7 +192,8 @@ def summarise(episodes, switches: dict, serving: dict, grid) -> dict:
            for n, s in serving.items()}
   summary = episodes.summary()
   return {"success": summary["success"], "distance": summary["distance"], "fell": summary["fell"],
-          "failures": failures, "failed_at_the_side": int(episodes.at_the_side(grid.width / 2).sum()), "roles": roles}
+          "failures": failures, "failed_at_the_side": int(episodes.at_the_side(grid.width / 2).sum()),
+          "roles": roles}
 
 
 def key_set(names) -> str:
