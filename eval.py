@@ -207,9 +207,7 @@ def main(argv=None):
                      f"not a {args.kind} policy{' for ' + repr(args.terrain) if args.terrain else ''}")
   env_cfg = training_config.eval_env_config(cfg.env)   # full terrain, no curriculum
   if args.heading_hold is not None:
-    # The policy's env has no roles (state.info["role"]), so the hold steers whatever acts.
-    env_cfg.heading_hold = dict(stance=float(args.heading_hold[0]), swing=float(args.heading_hold[1]),
-                                from_handback=False)
+    env_cfg.heading_hold = actuation.heading_hold(args.heading_hold, from_handback=False)
     actuation.check_heading_hold(env_cfg.heading_hold, env_cfg.actuation)
   env = env_lib.BipedEnv(env_cfg)
   horizon = args.horizon or int(cfg.ppo.episode_length)

@@ -198,9 +198,7 @@ def main(argv=None):
     if args.kind != "target":
       raise ValueError("--heading-hold applies to target and setup")
     from mjx_setup.sim import actuation
-    # A target's env has no roles (state.info["role"]): the hold steers the target itself.
-    cfg.env.heading_hold = dict(stance=float(args.heading_hold[0]), swing=float(args.heading_hold[1]),
-                                from_handback=False)
+    cfg.env.heading_hold = actuation.heading_hold(args.heading_hold, from_handback=False)
     actuation.check_heading_hold(cfg.env.heading_hold, cfg.env.actuation)
   if args.init_from is not None:
     if args.resume:

@@ -59,8 +59,7 @@ def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.C
   cfg.target_references = {target_cfg.env.terrain: target_cfg.env.reference.copy_and_resolve_references()}
   cfg.target_reward = target_cfg.env.reward.copy_and_resolve_references()   # metrics["target_reward"]
   if heading_hold is not None:
-    cfg.heading_hold = actuation.default_heading_hold()
-    cfg.heading_hold.stance, cfg.heading_hold.swing = (float(g) for g in heading_hold)
+    cfg.heading_hold = actuation.heading_hold(heading_hold)
   return cfg
 
 

@@ -52,6 +52,15 @@ def default_heading_hold() -> ml_collections.ConfigDict:
   ))
 
 
+def heading_hold(gains, from_handback: bool = True) -> ml_collections.ConfigDict:
+  """A heading hold of (stance, swing) gains. from_handback False: whenever the walk role acts,
+  which in a policy's own env (no roles in its info) is throughout, whatever policy acts."""
+  hold = default_heading_hold()
+  hold.stance, hold.swing = (float(g) for g in gains)
+  hold.from_handback = from_handback
+  return hold
+
+
 def heading_hold_of(env_config) -> ml_collections.ConfigDict:
   """An env config's heading hold (configs saved before it existed have none: off)."""
   return env_config.get("heading_hold") or default_heading_hold()
