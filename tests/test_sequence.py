@@ -10,9 +10,10 @@ from mjx_setup.policies import system_rollout
 from mjx_setup.sim import rollouts
 from mjx_setup.sim import terrain as T
 
-# 20 runs: the walk falls at its first artifact without policies after ~4.5 s; at the 300th step
-# 5 runs are left, and a level of 14 packs them (with the 8 picture candidates) for the last second.
-EPISODES, HORIZON, LEVEL = 20, 360, 14
+# 32 runs over 6 s: those that fail at their first artifact end early, the others run on. The
+# packing level comes from the unpacked row's own count of running runs, so the packed row packs
+# once whatever share the shipped policies win.
+EPISODES, HORIZON = 32, 360
 
 
 @pytest.fixture(scope="module")
@@ -21,16 +22,23 @@ def with_setup_row():
   setup = setup._replace(sampled=())   # the mean of every role: packing then changes nothing
   rollout = lambda: system_rollout.make_rollout(env, setup.apply_fn, setup.distribution, EPISODES, HORIZON,
                                         setup.sampled, table=setup.table)
-  levels = rollouts.BATCH_LEVELS
+  levels, share = rollouts.BATCH_LEVELS, rollouts.PACK_SHARE
+  running = []   # (steps done, runs still running) after each chunk of the unpacked row
   try:
-    rollouts.BATCH_LEVELS = (LEVEL,)
+    rollouts.BATCH_LEVELS = (10 ** 6,)   # no level below the batch: one batch throughout
+    whole = rollout()(setup.policies, jax.random.PRNGKey(5),
+                      progress=lambda done, _, n: running.append((done, n)))
+    # The fewest still running before the last chunk, and the picture's candidates: the packed
+    # row packs into that level once, after the first chunk with that few running.
+    packed_after, fewest = min(running[:-1], key=lambda r: (r[1], r[0]))
+    level = fewest + rollouts.SHOWN_CANDIDATES
+    assert level < EPISODES, f"too few runs ended early to pack: {running}"
+    rollouts.BATCH_LEVELS, rollouts.PACK_SHARE = (level,), 1.0
     packed = rollout()
     first = packed(setup.policies, jax.random.PRNGKey(5))
-    rollouts.BATCH_LEVELS = (10 ** 6,)   # no level below the batch: one batch throughout
-    whole = rollout()(setup.policies, jax.random.PRNGKey(5))
   finally:
-    rollouts.BATCH_LEVELS = levels
-  return setup, env, serving, first, whole, packed
+    rollouts.BATCH_LEVELS, rollouts.PACK_SHARE = levels, share
+  return setup, env, serving, first, whole, packed, level, packed_after
 
 
 def test_each_artifact_is_served_by_its_own_policies_or_named_as_a_fallback(with_setup_row):
@@ -56,12 +64,12 @@ def test_each_artifact_is_served_by_its_own_policies_or_named_as_a_fallback(with
 
 
 def test_packing_the_running_episodes_keeps_every_outcome(with_setup_row):
-  _, _, _, (packed, packed_switches), (whole, whole_switches), rollout = with_setup_row
+  _, _, _, (packed, packed_switches), (whole, whole_switches), rollout, level, packed_after = with_setup_row
   assert rollout.timing["compile_seconds"] > 0.0
-  assert rollout.timing["batch_sizes"] == [EPISODES, LEVEL]   # it did pack, once
+  assert rollout.timing["batch_sizes"] == [EPISODES, level]   # it did pack, once
   # Runs that ended before the packing are the same to the bit: their outcomes were scattered back.
-  before = whole.steps <= 5 * rollouts.CHUNK
-  assert before.sum() >= EPISODES // 2
+  before = whole.steps <= packed_after
+  assert before.sum() == EPISODES - (level - rollouts.SHOWN_CANDIDATES)
   for field in ("success", "fell", "steps", "end_x", "end_y", "max_x", "distance"):
     np.testing.assert_array_equal(getattr(packed, field)[before], getattr(whole, field)[before],
                                   err_msg=field)

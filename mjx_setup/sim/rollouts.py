@@ -100,6 +100,7 @@ def run(env: env_lib.BipedEnv, act: Callable, key: jax.Array, episodes: int, hor
 CHUNK = 60                   # policy steps per jitted chunk (1 s of control)
 SHOWN_CANDIDATES = 8         # episodes whose trajectory is kept for a picture
 BATCH_LEVELS = (256, 64, 16)  # batch sizes the still-running episodes are packed into
+PACK_SHARE = 0.25            # packed once at most this share of the batch still runs
 
 
 def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
@@ -113,7 +114,7 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
   The rollout runs as jitted chunks of CHUNK steps from a Python loop that stops once every
   episode has ended (or at the horizon), and `progress(steps done, horizon, episodes still
   running)` is called after each chunk. In a batch larger than every BATCH_LEVELS size, once at
-  most a quarter of it still runs, the running episodes (and the first SHOWN_CANDIDATES, kept for
+  most PACK_SHARE of it still runs, the running episodes (and the first SHOWN_CANDIDATES, kept for
   the picture) are packed into the smallest level that holds them, so ended episodes stop costing
   steps (not with `record`, which keeps every episode's steps). Packing is deterministic; a moved
   episode runs on in a smaller batch, whose XLA kernels may round differently (a chaotic fall can
@@ -211,7 +212,7 @@ def make_run(env: env_lib.BipedEnv, act: Callable, episodes: int, horizon: int,
         break
       size = len(ids)
       fits = [n for n in BATCH_LEVELS if running + shown_from <= n < size]
-      if (record is None and episodes > max(BATCH_LEVELS) and fits and 4 * running <= size
+      if (record is None and episodes > max(BATCH_LEVELS) and fits and running <= PACK_SHARE * size
           and i + 1 < chunks):
         alive = np.asarray(carry[1])
         done = _scatter(done, ids, jax.tree.map(np.asarray, carry[2:]), episodes)
