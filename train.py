@@ -54,8 +54,8 @@ def parse_args(argv=None):
                  help="do not render the depth image (the networks then see a blank image)")
   p.add_argument("--assist", type=float, default=None,
                  help="starting guided-assistance level in [0, 1] (0 = none; default: the config's, "
-                      "1 for the walk, 0.5 for a walking target, 0 for the gaps and the stones); it fades per "
-                      "env as episodes succeed (curriculum stage 2)")
+                      "1 for the walk, 0.5 for a walking target, 0 for the gaps and the stones); "
+                      "it fades per env as episodes succeed (curriculum stage 2)")
   p.add_argument("--init-from", default=None, metavar="CHECKPOINT",
                  help="walk, target: start a new run from this checkpoint's normalizer, policy and "
                       "value (e.g. assets/policies/walk/best for a target); default: the run "
