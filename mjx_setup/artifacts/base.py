@@ -26,6 +26,14 @@ def box(x, lo, hi):
   return ((x >= lo) & (x < hi)).astype(jnp.float32)
 
 
+# A walking target's assistance off for good (level 0, none back after a failure), for an
+# artifact with holes: the assistance holds the base at the expert's height, so it carries the
+# robot over a hole. The first gaps run (0.5 at the start) leaned on it: its assistance stayed
+# near 0.35 and, unassisted, it fell in all 64 runs even over 0.1 m gaps (docs/training.md, "The
+# first gaps run"). The warm start already balances; stage 1 alone raises the artifact.
+NO_ASSISTANCE = dict(level=0.0, failure_step=0.0)
+
+
 def walking_target(gait: dict, episode_length: int, assist: Optional[dict] = None) -> dict:
   """The run config (Artifact.target) of a target that walks over its artifact on the walk's gait
   as `gait` reshapes it (reference overrides), the hurdles' recipe (docs/training.md, "Walking

@@ -5,7 +5,7 @@ The paper does not give its dimensions; ours are within one stride of a 1.2 m bi
 import jax
 import jax.numpy as jnp
 
-from mjx_setup.artifacts.base import Artifact, box, walking_target
+from mjx_setup.artifacts.base import NO_ASSISTANCE, Artifact, box, walking_target
 
 WIDTH = (0.1, 0.3)    # width = a + b d
 FLOOR = (0.8, 1.2)    # floor between the two gaps, uniform
@@ -35,12 +35,8 @@ REWARD = ("walk", {})
 
 # The target's run config: the walking targets' recipe (base.walking_target), episodes of 10 s: the
 # 5.1-6.5 m from the starts to the goal (full gaps) take 6.2-7.9 s at the gait's 0.82 m/s.
-# No assistance at all (level 0, and none back after a failure): the assistance holds the base at
-# the expert's height, so it carries the robot over a gap. The first run (0.5 at the start, the
-# other walking targets' setting) leaned on it: its assistance stayed near 0.35 and, unassisted,
-# it fell in all 64 runs even over 0.1 m gaps (docs/training.md, "The first gaps run"). The warm
-# start already balances; stage 1 alone raises the gaps as episodes succeed.
-TARGET = walking_target(GAIT, episode_length=600, assist=dict(level=0.0, failure_step=0.0))
+# No assistance at all (base.NO_ASSISTANCE): it would carry the robot over the gaps.
+TARGET = walking_target(GAIT, episode_length=600, assist=NO_ASSISTANCE)
 
 ARTIFACT = Artifact(
     name="gaps", code=2, profile=profile, dimensions=dimensions,

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_setup.artifacts.base import Artifact, box, walking_target
+from mjx_setup.artifacts.base import NO_ASSISTANCE, Artifact, box, walking_target
 
 FIELD_LENGTH = 2.4
 SIDE = (0.5, -0.2)
@@ -48,9 +48,9 @@ REWARD = ("walk", {})
 
 # The target's run config: the walking targets' recipe (base.walking_target), episodes of 12 s: the
 # 5.9-6.9 m from the starts to the goal take 7.2-8.4 s at the gait's 0.82 m/s, and the field slows it.
-# No assistance, as for the gaps: it holds the base at the expert's height, which carries the robot
-# over the holes between the stones as it carried the first gaps run over its gaps.
-TARGET = walking_target(GAIT, episode_length=720, assist=dict(level=0.0, failure_step=0.0))
+# No assistance, as for the gaps (base.NO_ASSISTANCE): it would carry the robot over the holes
+# between the stones.
+TARGET = walking_target(GAIT, episode_length=720, assist=NO_ASSISTANCE)
 
 ARTIFACT = Artifact(
     name="stones", code=5, profile=profile, dimensions=dimensions, max_length=FIELD_LENGTH,
