@@ -49,7 +49,8 @@ def parse_args(argv=None):
                  help="end the run before it passes this many wall-clock seconds, resumes "
                       "included: walk and target at the first evaluation after which one more "
                       "would pass it, setup before an iteration that would (default: the config's "
-                      "wall_clock_budget_s, 14400 for a walking target, else 0: no limit)")
+                      "wall_clock_budget_s, 14400 for a walking target, 7200 for its setup, "
+                      "else 0: no limit)")
   p.add_argument("--no-depth", action="store_true",
                  help="do not render the depth image (the networks then see a blank image)")
   p.add_argument("--assist", type=float, default=None,

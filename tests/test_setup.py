@@ -154,6 +154,27 @@ def test_the_default_config_is_the_shipped_runs_setting():
     assert (pathlib.Path(__file__).parents[1] / path / "manifest.json").is_file(), path
 
 
+def test_a_walking_targets_setup_run_is_the_jumps_with_a_budget():
+  # The gaps, hurdles, stairs and stones setups train as the jump's (Algorithm 1, AWTV + extended
+  # reward, against their shipped target) within 2 CPU-hours, evaluated less often.
+  jump = json.loads(setup_config.run_config("jump").to_json())
+  for key in ("terrain", "target_checkpoint", "success_criterion", "wall_clock_budget_s"):
+    del jump[key]
+  del jump["ppo"]["eval_every"]
+  for name in ("gaps", "hurdles", "stairs", "stones"):
+    cfg = json.loads(setup_config.run_config(name).to_json())
+    assert (cfg.pop("wall_clock_budget_s"), cfg["ppo"].pop("eval_every")) == (7200.0, 150)
+    assert (cfg.pop("terrain"), cfg.pop("target_checkpoint")) == (
+        name, f"assets/policies/target_{name}/latest")
+    assert cfg.pop("success_criterion") == 0.8   # no single-artifact figure in the paper
+    assert cfg == jump, name
+  # The shipped gaps setup ran on this default (`train.py setup --terrain gaps` repeats it).
+  import pathlib
+  shipped = json.loads((pathlib.Path(__file__).parents[1] / "assets" / "policies" / "setup_gaps"
+                        / "config.json").read_text())
+  assert shipped == json.loads(setup_config.run_config("gaps").to_json())
+
+
 def test_each_reward_variant_is_the_papers_formula():
   scores = setup_rewards.StepScores(
       target_reward=jnp.array([1.0, 1.0, 1.0]), value=jnp.array([50.0, 50.0, 50.0]),

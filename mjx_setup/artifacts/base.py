@@ -53,6 +53,13 @@ def walking_target(gait: dict, episode_length: int, assist: Optional[dict] = Non
                num_evals=24))
 
 
+# The setup run config (Artifact.setup) for a walking target's artifact: a budget of 2 CPU-hours
+# (the jump's setup took 26,158 s) and a system evaluation every 150 iterations (768k env steps,
+# ~7 min) instead of the jump run's 50: its 64 runs of up to 1200 steps took 11-21 s in the gaps
+# run, against ~140 s for 50 iterations, so 150 give the training ~7% more of the budget.
+WALKING_SETUP = dict(wall_clock_budget_s=7_200.0, ppo=dict(eval_every=150))
+
+
 @dataclasses.dataclass(frozen=True)
 class Keyframes:
   """An expert motion through keyframes, interpolated linearly (sim/keyframes.py plays it): both
@@ -94,3 +101,6 @@ class Artifact:
   motion: Optional[Keyframes] = None
   reward: Optional[tuple] = None
   target: Optional[dict] = None
+  # Its setup policy's run config as nested overrides of training/setup_config.py run_config, the
+  # jump's shipped run (None: that config as it is).
+  setup: Optional[dict] = None

@@ -5,7 +5,7 @@ The paper does not give its dimensions; ours are within one stride of a 1.2 m bi
 import jax
 import jax.numpy as jnp
 
-from mjx_setup.artifacts.base import NO_ASSISTANCE, Artifact, box, walking_target
+from mjx_setup.artifacts.base import Artifact, NO_ASSISTANCE, WALKING_SETUP, box, walking_target
 
 WIDTH = (0.1, 0.3)    # width = a + b d
 FLOOR = (0.8, 1.2)    # floor between the two gaps, uniform
@@ -42,4 +42,4 @@ ARTIFACT = Artifact(
     name="gaps", code=2, profile=profile, dimensions=dimensions,
     max_length=2 * (WIDTH[0] + WIDTH[1]) + FLOOR[1], description="two gaps up to 0.4 m wide",
     paper={"sequence_failures": {"all": (52, 48), "without_jump": (74, 44)}},
-    reward=REWARD, target=TARGET)
+    reward=REWARD, target=TARGET, setup=WALKING_SETUP)

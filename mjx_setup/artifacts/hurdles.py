@@ -1,7 +1,7 @@
 """Hurdles: two walls 0.1 m thick, 0.05 + 0.15 d m high (0.2 m at d = 1), 1.5 m apart (ours)."""
 import jax.numpy as jnp
 
-from mjx_setup.artifacts.base import Artifact, box, walking_target
+from mjx_setup.artifacts.base import Artifact, WALKING_SETUP, box, walking_target
 
 HEIGHT = (0.05, 0.15)
 THICKNESS, SPACING = 0.1, 1.5
@@ -39,4 +39,4 @@ ARTIFACT = Artifact(
     name="hurdles", code=3, profile=profile, dimensions=dimensions, max_length=SPACING + THICKNESS,
     description="two 0.2 m walls, 1.5 m apart",
     paper={"sequence_failures": {"all": (36, 43), "without_jump": (41, 51)}},
-    reward=REWARD, target=TARGET)
+    reward=REWARD, target=TARGET, setup=WALKING_SETUP)

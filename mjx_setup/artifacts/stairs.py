@@ -2,7 +2,7 @@
 stair, at d = 1), tread 0.35 m (ours)."""
 import jax.numpy as jnp
 
-from mjx_setup.artifacts.base import Artifact, box, walking_target
+from mjx_setup.artifacts.base import Artifact, WALKING_SETUP, box, walking_target
 
 RISE = (0.05, 0.12)
 TREAD, LANDING, STEPS = 0.35, 0.9, 4
@@ -40,4 +40,4 @@ ARTIFACT = Artifact(
     name="stairs", code=4, profile=profile, dimensions=dimensions, max_length=LENGTH,
     description="4 steps up and down, 0.17 m rise",
     paper={"sequence_failures": {"all": (31, 65), "without_jump": (64, 49)}},
-    reward=REWARD, target=TARGET)
+    reward=REWARD, target=TARGET, setup=WALKING_SETUP)

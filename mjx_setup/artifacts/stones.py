@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_setup.artifacts.base import NO_ASSISTANCE, Artifact, box, walking_target
+from mjx_setup.artifacts.base import Artifact, NO_ASSISTANCE, WALKING_SETUP, box, walking_target
 
 FIELD_LENGTH = 2.4
 SIDE = (0.5, -0.2)
@@ -56,4 +56,4 @@ ARTIFACT = Artifact(
     name="stones", code=5, profile=profile, dimensions=dimensions, max_length=FIELD_LENGTH,
     description="a 2.4 m field of stepping stones",
     paper={"sequence_failures": {"all": (86, 96), "without_jump": (142, 90)}},
-    reward=REWARD, target=TARGET)
+    reward=REWARD, target=TARGET, setup=WALKING_SETUP)

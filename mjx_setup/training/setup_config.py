@@ -17,11 +17,12 @@ SETUP_SUCCESS = {a.name: round(a.paper["single"]["setup"][0] / 100.0, 4) for a i
 
 
 def run_config(terrain: str) -> ml_collections.ConfigDict:
-  """The setup policy's run config on `terrain` (paper defaults where the paper gives them)."""
+  """The setup policy's run config on `terrain` (paper defaults where the paper gives them, then
+  the overrides of its artifact file's `setup`)."""
   if terrain not in config_lib.TARGET_TERRAINS:
     raise ValueError(f"no target policy for terrain {terrain!r}; target terrains: "
                      f"{config_lib.TARGET_TERRAINS}")
-  return ml_collections.ConfigDict(dict(
+  cfg = ml_collections.ConfigDict(dict(
       kind="setup", terrain=terrain,
       walk_checkpoint=str(paths.shipped_path("walk")),
       # The shipped target (for the jump: fine-tuned from perturbed stances and the setup policy's
@@ -92,11 +93,14 @@ def run_config(terrain: str) -> ml_collections.ConfigDict:
           seed=0,
       )),
       checkpoint_minutes=5.0,
-      # Wall-clock seconds the run may take, resumes included (training/setup_ppo.py); 0: no limit.
+      # Wall-clock seconds the run may take, resumes included (training/setup_ppo.py); 0: no limit
+      # (a walking target's setup: 7,200, artifacts/base.py WALKING_SETUP).
       wall_clock_budget_s=0.0,
       # The paper's Setup Policy success on this artifact where it gives one (the jump: 82.2%).
       success_criterion=SETUP_SUCCESS.get(terrain, 0.8),
   ))
+  config_lib.merge_config(cfg, artifacts.get(terrain).setup or {})
+  return cfg
 
 
 def check_config(cfg) -> None:
