@@ -1,6 +1,7 @@
 """Setup policies (Algorithm 1): the initialisation surgery, the reward variants, the extended reward's
 bookkeeping, the masked PPO loss, and train.py setup / eval.py single end to end on tiny policies."""
 import json
+import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -23,6 +24,7 @@ from mjx_setup.training import setup_losses
 from mjx_setup.training import setup_ppo
 from mjx_setup.training import setup_rewards
 
+REPO = pathlib.Path(__file__).resolve().parents[1]
 OBS_SIZE = {"state": (51,), "pixels/depth": (48, 48, 1)}
 
 
@@ -133,15 +135,17 @@ def test_reset_action_std_sets_the_torques_noise_and_keeps_their_mean_and_the_sw
   np.testing.assert_allclose(np.asarray(jax.nn.softplus(after[:, torques:-1])) + 0.001, 0.1, rtol=1e-5)
 
 
+def shipped_setup_config(terrain):
+  return json.loads((REPO / "assets" / "policies" / f"setup_{terrain}" / "config.json").read_text())
+
+
 def test_the_default_config_is_the_shipped_runs_setting():
   # `train.py setup --terrain jump` repeats the shipped run; its config continued at a lower
   # learning rate, for more env steps and, in its last stage, with the start distance read from
   # the feet. It trained against the target as it was then (frozen/), a new run against the
   # shipped target (latest/), and it ran before runs had a wall-clock budget (0: none); it differs
   # in nothing else.
-  import pathlib
-  shipped = json.loads((pathlib.Path(__file__).parents[1] / "assets" / "policies" / "setup_jump"
-                        / "config.json").read_text())
+  shipped = shipped_setup_config("jump")
   default = json.loads(setup_config.run_config("jump").to_json())
   for key in ("learning_rate", "num_timesteps"):
     del shipped["ppo"][key], default["ppo"][key]
@@ -151,7 +155,7 @@ def test_the_default_config_is_the_shipped_runs_setting():
       "assets/policies/target_jump/frozen", "assets/policies/target_jump/latest")
   assert shipped == default
   for path in (shipped["walk_checkpoint"], "assets/policies/target_jump/frozen"):
-    assert (pathlib.Path(__file__).parents[1] / path / "manifest.json").is_file(), path
+    assert (REPO / path / "manifest.json").is_file(), path
 
 
 def test_a_walking_targets_setup_run_is_the_jumps_with_a_budget():
@@ -169,10 +173,7 @@ def test_a_walking_targets_setup_run_is_the_jumps_with_a_budget():
     assert cfg.pop("success_criterion") == 0.8   # no single-artifact figure in the paper
     assert cfg == jump, name
   # The shipped gaps setup ran on this default (`train.py setup --terrain gaps` repeats it).
-  import pathlib
-  shipped = json.loads((pathlib.Path(__file__).parents[1] / "assets" / "policies" / "setup_gaps"
-                        / "config.json").read_text())
-  assert shipped == json.loads(setup_config.run_config("gaps").to_json())
+  assert shipped_setup_config("gaps") == json.loads(setup_config.run_config("gaps").to_json())
 
 
 def test_each_reward_variant_is_the_papers_formula():
@@ -524,8 +525,7 @@ def test_successes_are_binned_by_start_distance():
 def load_script(name):
   """scripts/<name>.py as a module (scripts/ is not a package)."""
   import importlib.util
-  import pathlib
-  path = pathlib.Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+  path = REPO / "scripts" / f"{name}.py"
   spec = importlib.util.spec_from_file_location(name, path)
   module = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(module)

@@ -56,7 +56,7 @@ def walking_target(gait: dict, episode_length: int, assist: Optional[dict] = Non
 # The setup run config (Artifact.setup) for a walking target's artifact: a budget of 2 CPU-hours
 # (the jump's setup took 26,158 s) and a system evaluation every 150 iterations (768k env steps,
 # ~7 min) instead of the jump run's 50: its 64 runs of up to 1200 steps took 11-21 s in the gaps
-# run, against ~140 s for 50 iterations, so 150 give the training ~7% more of the budget.
+# run, against ~140 s for 50 iterations, so 150 give the training ~6% more of the budget.
 WALKING_SETUP = dict(wall_clock_budget_s=7_200.0, ppo=dict(eval_every=150))
 
 
