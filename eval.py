@@ -108,6 +108,11 @@ def parse_args(argv=None):
                       "per rad of heading, both >= 0 (not in the paper; default: the setup run's "
                       "config, 0 0 = off; docs/training.md \"Heading hold\"); target: steer the "
                       "target policy alone the same way, throughout (default off)")
+  p.add_argument("--heading-hold-roles", choices=("walk", "gait"), default=None,
+                 help="sequence, with --heading-hold: the policies it steers: 'walk', the walk "
+                      "policy once a target has handed back (default), or 'gait', every policy "
+                      "on the walking gait (walk, setup policies, walking targets) throughout, "
+                      "never the jump's keyframed target (not in the paper)")
   p.add_argument("--start-x-from", choices=("base", "feet"), default=None,
                  help="single: what the paper's start distance (0-2.2 m before the block) measures: "
                       "'base', the base's x (the nearest ~0.24 m of starts then stand the robot on "
@@ -167,6 +172,10 @@ def main(argv=None):
   if args.c_solver is not None and args.backend != "c":
     raise ValueError(f"--c-solver goes with --backend c, not --backend {args.backend}")
   args.c_solver = args.c_solver or "converged"
+  if args.heading_hold_roles is not None and (args.kind != "sequence" or args.heading_hold is None):
+    raise ValueError("--heading-hold-roles goes with sequence and --heading-hold")
+  if args.heading_hold_roles == "gait" and args.backend == "c":
+    raise ValueError("--heading-hold-roles gait is built for --backend mjx")
   if args.kind == "sequence":
     return sequence_eval(args)
   if args.kind in ("target", "single", "export") and args.terrain is None:
@@ -352,7 +361,8 @@ def sequence_eval(args):
   shown = grid = None
   for row in sequence.ROWS:
     setup, env, serving = sequence.load(names, row == "with_setup", args.heading_hold,
-                                        walk_checkpoint=args.walk_checkpoint)
+                                        walk_checkpoint=args.walk_checkpoint,
+                                        heading_hold_roles=args.heading_hold_roles or "walk")
     setup = setup._replace(sampled=sampled)
     horizon = args.horizon or sequence.horizon_for(env)
     rollout = system_rollout.make_rollout(env, setup.apply_fn, setup.distribution, args.episodes, horizon,
@@ -386,6 +396,7 @@ def sequence_eval(args):
     result[row] = sequence.summarise(episodes, switches, serving, env.grid)
     result[row]["horizon"] = horizon
     result[row]["heading_hold"] = list(args.heading_hold or (0.0, 0.0))
+    result[row]["heading_hold_roles"] = env.config.heading_hold.roles
     print(f"{sequence.ROW_NAMES[row]}: Success {result[row]['success']:.1f}%  Distance "
           f"{result[row]['distance']:.1f}%  failures {result[row]['failures']}  "
           f"({compile_s:.0f} s compile, {run_s:.0f} s run)")
@@ -394,8 +405,10 @@ def sequence_eval(args):
   result.update(seconds=seconds, sampled_roles=[system.SAMPLED_NAMES[r] for r in sampled],
                 start=f"{sequence.START_BEFORE} m before the first artifact", engine=engine(),
                 **backend(args))
+  held = ("_heading_hold" + ("_gait" if args.heading_hold_roles == "gait" else "")
+          if any(args.heading_hold or ()) else "")
   written = sequence.write(args.out or pathlib.Path("runs") / "eval", result, shown, grid,
-                           "_native_c" if args.backend == "c" else "")
+                           held + ("_native_c" if args.backend == "c" else ""))
   print(written["md"].read_text(), end="")
   print(f"wrote {', '.join(str(p) for p in written.values())}")
   if args.json:

@@ -8,6 +8,7 @@ from mjx_setup.policies import controller
 from mjx_setup.sim import actuation
 from mjx_setup.sim import env as E
 from mjx_setup.sim import env_config as env_config_lib
+from mjx_setup.sim import reference
 from mjx_setup.sim import robot
 from mjx_setup.sim import robot_state as RS
 from mjx_setup.sim import start_states as SS
@@ -231,7 +232,6 @@ def test_bad_start_states_are_named(tmp_path):
 
 def test_gait_amplitude_action_scales_the_walk_gaits_swing():
   """The extra action: a >= 0 keeps the gait (the same physics as without it), a = -1 the stance."""
-  from mjx_setup.sim import reference
   params = reference.default_params()
   phase = jnp.asarray(0.3)   # mid-swing of the right leg
   gait, still = reference.joint_targets(phase, params), reference.stance(params)
@@ -274,7 +274,7 @@ def test_heading_hold_steers_only_the_walk_role_and_only_when_turned():
       data=turned.pipeline_state.data.replace(
           qpos=turned.pipeline_state.data.qpos.at[3:7].set(jnp.array([1.0, 0.0, 0.0, 0.0])))))
 
-  def qpos_after(start, role, returned=True):
+  def qpos_after(start, role, returned=True, step=step):
     start = start.replace(info={**start.info, "role": jnp.asarray(role, jnp.int32),
                                 "returned": jnp.asarray(returned)})
     return np.asarray(step(start, jnp.zeros(12)).pipeline_state.data.qpos)
@@ -289,6 +289,17 @@ def test_heading_hold_steers_only_the_walk_role_and_only_when_turned():
   cfg.heading_hold.from_handback = False
   throughout = jax.jit(E.BipedEnv(cfg).step)(turned, jnp.zeros(12)).pipeline_state.data.qpos
   np.testing.assert_allclose(np.asarray(throughout), qpos_after(turned, controller.DEFAULT), atol=1e-6)
+  # roles "gait": whichever role acts on the walking gait is steered, hand-back or not, and never
+  # a keyframed motion (the jump's), whose legs do not follow the gait's swing and stance.
+  cfg.heading_hold.roles = "gait"
+  gait_step = jax.jit(E.BipedEnv(cfg).step)
+  np.testing.assert_allclose(qpos_after(turned, controller.SETUP, returned=False, step=gait_step),
+                             qpos_after(turned, controller.DEFAULT), atol=1e-6)
+  cfg.target_references = {"jump": reference.motion_params("jump"), "gaps": reference.default_params()}
+  assert np.asarray(E.BipedEnv(cfg)._gait_motions).tolist() == [True, True, False]   # walk, gaps, jump
+  cfg.heading_hold.roles = "setup"
+  with pytest.raises(ValueError, match="heading_hold.roles must be one of \\['walk', 'gait'\\], got 'setup'"):
+    E.BipedEnv(cfg)
   with pytest.raises(ValueError, match="'torque'"):
     E.make(heading_hold=dict(stance=0.2, swing=0.0))
 
@@ -297,7 +308,6 @@ def test_gait_action_scaling_the_residual_blends_the_walk_with_a_stance_hold():
   """gait_action_scales="swing_and_residual": g = 0 gives the stance with no residual whatever the
   policy's residual (a PD hold); a >= 0 the walk policy's residual and gait exactly; the target's
   action and motion are never scaled."""
-  from mjx_setup.sim import reference
   params = reference.default_params()
   gait, still = reference.joint_targets(jnp.asarray(0.3), params), reference.stance(params)
   residual = jnp.linspace(-0.8, 0.8, 12)

@@ -99,6 +99,23 @@ def test_a_row_counts_every_run_once(with_setup_row):
   assert episodes.steps.max() <= HORIZON
 
 
+def test_a_heading_hold_on_every_gait_role_is_set_and_labelled(with_setup_row):
+  setup, env, serving, (episodes, switches) = with_setup_row[:4]
+  _, held, _ = sequence.load(artifacts.NAMES, with_setup=False, heading_hold=(0.2, 0.1),
+                             heading_hold_roles="gait")
+  assert held.config.heading_hold.to_dict() == dict(stance=0.2, swing=0.1, from_handback=True,
+                                                    roles="gait")
+  assert env.config.heading_hold.stance == 0.0   # off unless asked
+  result = {"artifacts": list(artifacts.NAMES), "runs": EPISODES, "seed": 5}
+  for row in sequence.ROWS:
+    result[row] = sequence.summarise(episodes, switches, serving, env.grid)
+  assert "heading hold" not in sequence.markdown(result)
+  for row in sequence.ROWS:
+    result[row].update(heading_hold=[0.2, 0.1], heading_hold_roles="gait")
+  assert ("heading hold 0.2 / 0.1 on every policy on the walking gait: not in the paper"
+          in sequence.markdown(result).splitlines()[0])
+
+
 def test_zones_reach_from_detection_to_past_the_end_and_do_not_overlap():
   starts = np.array([[3.0, 9.0, 15.0]])
   ends = np.array([[6.7, 9.3, 17.0]])
@@ -127,6 +144,11 @@ def test_bad_sequence_input_is_one_line_naming_it(capsys):
   assert "unknown artifact 'ramps' in --without" in capsys.readouterr().err
   assert cli.run(lambda: eval_cli.main(["single", "--without", "jump"])) == 2
   assert "--without goes with sequence" in capsys.readouterr().err
+  assert cli.run(lambda: eval_cli.main(["sequence", "--heading-hold-roles", "gait"])) == 2
+  assert "--heading-hold-roles goes with sequence and --heading-hold" in capsys.readouterr().err
+  assert cli.run(lambda: eval_cli.main(["sequence", "--heading-hold", "0.2", "0.2", "--heading-hold-roles",
+                                        "gait", "--backend", "c"])) == 2
+  assert "--heading-hold-roles gait is built for --backend mjx" in capsys.readouterr().err
   assert cli.run(lambda: eval_cli.main(["sequence", "--episodes", "0"])) == 2
   assert "--episodes must be >= 1, got 0" in capsys.readouterr().err
   with pytest.raises(ValueError, match="unknown artifact 'ramps' in config.sequence_artifacts"):

@@ -357,7 +357,7 @@ def test_setup_training_runs_past_the_goal_and_evaluation_ends_there(tmp_path):
   cfg.heading_hold = (0.2, 0.1)
   for env_cfg in (setup_ppo.training_env_config(cfg, walk_cfg, target_cfg),
                   setup_lib.system_env_config(cfg, walk_cfg, target_cfg)):
-    assert env_cfg.heading_hold.to_dict() == dict(stance=0.2, swing=0.1, from_handback=True)
+    assert env_cfg.heading_hold.to_dict() == dict(stance=0.2, swing=0.1, from_handback=True, roles="walk")
   cfg.heading_hold = (0.2, -0.1)
   with pytest.raises(ValueError, match=r"heading_hold .* got \(0.2, -0.1\)"):
     setup_config.check_config(cfg)
@@ -397,6 +397,10 @@ def setup_run(tmp_path_factory):
     setup_ppo.train(cfg, tmp / "fresh", reset_switch_prob=0.05, progress=False)
   with pytest.raises(ValueError, match="reset_action_std applies to a resumed run"):
     setup_ppo.train(cfg, tmp / "fresh", reset_action_std=0.1, progress=False)
+  # The resume is also the budget's test: two iterations of 32 planned, a wall-clock budget the
+  # first (it compiles) spends (each setup run compiles its iteration anew).
+  cfg.ppo.num_timesteps = 128
+  cfg.wall_clock_budget_s = first["wall_clock_s"] + 0.5
   setup_ppo.train(cfg, out, resume=True, progress=False, reset_switch_prob=0.05, reset_action_std=0.1)
   return cfg, out, first, tmp
 
@@ -425,20 +429,12 @@ def test_setup_run_logs_checkpoints_and_resumes(setup_run):
   assert (out / "best" / "manifest.json").exists() and (out / "learning_curve.png").exists()
 
 
-def test_a_setup_run_stops_before_an_iteration_past_its_budget(setup_run, tmp_path):
-  import shutil
+def test_a_setup_run_stops_before_an_iteration_past_its_budget(setup_run):
   cfg, out, _, _ = setup_run
-  run = tmp_path / "run"
-  shutil.copytree(out, run)
-  before = checkpoints.read_manifest(run / "latest")
-  cfg = cfg.copy_and_resolve_references()
-  cfg.ppo.num_timesteps = before["env_steps"] + 64   # two iterations of 32
-  cfg.wall_clock_budget_s = before["wall_clock_s"] + 0.5   # the first (it compiles) takes longer
-  setup_ppo.train(cfg, run, resume=True, progress=False)
-  after = checkpoints.read_manifest(run / "latest")
-  assert after["env_steps"] == before["env_steps"] + 32
+  after = checkpoints.read_manifest(out / "latest")
+  assert after["env_steps"] == 96 < cfg.ppo.num_timesteps == 128   # one of the two iterations
   with pytest.raises(ValueError, match="wall_clock_budget_s"):
-    setup_ppo.train(cfg, run, resume=True, progress=False)
+    setup_ppo.train(cfg, out, resume=True, progress=False)
 
 
 def test_eval_single_writes_the_papers_table(setup_run, capsys):
@@ -457,7 +453,7 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
   assert 0.7 < float(states.qpos[:, 2].min()) and float(states.qpos[:, 2].max()) < 1.3
   assert report["sampled_roles"] == ["default", "setup"]   # (test_system covers the mean actions)
   assert report["env_steps"] == 96
-  assert report["heading_hold"] == dict(stance=0.2, swing=0.1, from_handback=True)
+  assert report["heading_hold"] == dict(stance=0.2, swing=0.1, from_handback=True, roles="walk")
   assert report["start_x_from"] == "feet"
   table = (tmp / "results" / "single_jump.md").read_text()
   assert "No Setup Policy" in table and "82.2" in table and "1.5" in table

@@ -102,31 +102,26 @@ def test_resume_continues_the_step_count(run):
   assert steps == sorted(set(steps)) and steps[-1] >= second["env_steps"] - 1   # no repeated eval
 
 
-def test_a_run_stops_at_its_wall_clock_budget_with_its_last_evaluation_saved(run, tmp_path):
-  cfg, _, _ = run
-  cfg = cfg.copy_and_resolve_references()
-  cfg.ppo.num_timesteps, cfg.ppo.num_evals = 640, 3   # two 320-step epochs: the fixture's compile
-  cfg.wall_clock_budget_s = 1e-3                      # spent by the first epoch
-  training_ppo.train(cfg, tmp_path / "budget", progress=False)
-  manifest = checkpoints.read_manifest(tmp_path / "budget" / "latest")
-  assert manifest["env_steps"] == manifest["metrics_env_steps"] == 320 < 640
-  assert "eval/episode_success" in manifest["metrics"]
-  with pytest.raises(ValueError, match="wall_clock_budget_s"):
-    training_ppo.train(cfg, tmp_path / "budget", resume=True, progress=False)
-
-
-def test_a_warm_started_run_begins_from_the_checkpoints_params(run, tmp_path):
+def test_a_warm_started_run_begins_from_the_checkpoints_params_and_stops_at_its_budget(run, tmp_path):
+  # One run for both (each Brax run compiles its training epoch anew): a warm start from the
+  # fixture's best/ on another seed, with a wall-clock budget the first epoch spends.
   cfg, out, first = run
   cfg = cfg.copy_and_resolve_references()
   cfg.init_checkpoint = str(out / saved.BEST)
   cfg.ppo.seed = 3
+  cfg.ppo.num_timesteps, cfg.ppo.num_evals = 640, 3   # two 320-step epochs: the compile spends
+  cfg.wall_clock_budget_s = 1e-3                      # the budget in the first
   training_ppo.train(cfg, tmp_path / "warm", progress=False)
   warm = checkpoints.read_manifest(tmp_path / "warm" / "latest")
   source = checkpoints.read_manifest(out / saved.BEST)
   assert warm["initialised_from"] == dict(checkpoint=str(out / saved.BEST),
                                           env_steps=source["env_steps"],
                                           git_revision=source["git_revision"])
-  assert warm["env_steps"] == first["env_steps"]   # its own count, from 0
+  # Stopped after the first epoch, with that epoch's evaluation saved; its own step count, from 0.
+  assert warm["env_steps"] == warm["metrics_env_steps"] == first["env_steps"] == 320 < 640
+  assert "eval/episode_success" in warm["metrics"]
+  with pytest.raises(ValueError, match="wall_clock_budget_s"):
+    training_ppo.train(cfg, tmp_path / "warm", resume=True, progress=False)
   # The observation normaliser carries the source's statistics on: its count is the source's
   # plus this run's steps, where a fresh run's is this run's alone.
   like = saved.initial_params(cfg)
@@ -166,8 +161,8 @@ def test_eval_runs_the_checkpoint_in_one_batch(run):
   assert len(episodes.trajectory) == max(int(episodes.steps[shown]), 1)
   starts = jax.jit(jax.vmap(env.reset))(rollouts.start_keys(jax.random.PRNGKey(0), 6))
   assert abs(episodes.trajectory[0, 0] - float(starts.pipeline_state.start_x[shown])) < 0.05
-  state = jax.jit(env.reset)(jax.random.PRNGKey(0))   # the trained policy acts on the obs dict
-  action = policy(jax.tree.map(lambda a: a[None], state.obs), jax.random.PRNGKey(1))
+  # The trained policy acts on the obs dict (a batch of one of those starts).
+  action = policy(jax.tree.map(lambda a: a[:1], starts.obs), jax.random.PRNGKey(1))
   assert action.shape == (1, 12) and np.all(np.abs(np.asarray(action)) <= 1.0)
   import eval as eval_cli
   with pytest.raises(ValueError, match="holds a target policy for terrain 'jump', not a walk policy"):
@@ -267,43 +262,3 @@ def test_kill_during_a_checkpoint_write_keeps_the_previous_one(run, tmp_path):
   assert after["env_steps"] in (before["env_steps"], -1)   # the old one, or a complete new one
   params = checkpoints.load(target)
   assert len(params) == 3
-
-
-@pytest.mark.parametrize("args, message", [
-    (["train.py", "walk", "--config", "no/such.json"], "config file not found: no/such.json"),
-    (["train.py", "target", "--terrain", "flat"], "no target policy for terrain 'flat'"),
-    (["train.py", "target"], "target needs --terrain"),
-    (["eval.py", "target", "--terrain", "jump", "--value-check"], "--value-check needs --walk-checkpoint"),
-    (["eval.py", "walk", "--checkpoint", "no/such/dir"], "no checkpoint at no/such/dir"),
-    (["eval.py", "target", "--terrain", "jump", "--assist", "1.5"], "--assist must be in [0, 1], got 1.5"),
-    (["eval.py", "walk", "--heading-hold", "0.2", "0.2"],
-     "--heading-hold goes with target, single or sequence, not walk"),
-    (["eval.py", "target", "--terrain", "jump", "--heading-hold", "0.2", "0.2", "--walk-checkpoint",
-      "assets/policies/walk/best"], "--heading-hold with target steers the target policy alone"),
-    (["eval.py", "target", "--terrain", "jump", "--heading-hold", "-0.1", "0"],
-     "heading_hold.stance must be >= 0 (rad per rad), got -0.1"),
-    (["eval.py", "walk", "--start-x-from", "feet"], "--start-x-from goes with single, not walk"),
-    (["train.py", "walk", "--heading-hold", "0.2", "0.2"], "--heading-hold applies to target and setup"),
-    (["train.py", "target", "--terrain", "hurdles", "--heading-hold", "0", "-0.2", "--print-config"],
-     "heading_hold.swing must be >= 0 (rad per rad), got -0.2"),
-    (["train.py", "setup", "--terrain", "jump", "--heading-hold", "-0.1", "0", "--print-config"],
-     "heading_hold must be (stance, swing) gains >= 0, got (-0.1, 0.0)"),
-    (["-m", "mjx_setup.policies.export", "--checkpoint", "no/such/dir", "--out", "/tmp/x"],
-     "no checkpoint at no/such/dir"),
-    (["-m", "mjx_setup.evaluation.replay", "--policy", "no/such.npz"], "exported policy not found: no/such.npz"),
-    (["eval.py", "single", "--terrain", "flat"], "unknown terrain 'flat' for single"),
-    (["eval.py", "export", "--backend", "c"], "--backend c is built for walk, target, single and sequence, not for export"),
-    (["eval.py", "walk", "--c-solver", "model"], "--c-solver goes with --backend c, not --backend mjx"),
-    (["eval.py", "sequence", "--without", "ramps"], "unknown artifact 'ramps' in --without"),
-    (["train.py", "walk", "--run-dir", "assets/policies/walk"],
-     "assets/policies/walk already holds a run (latest, best, config.json); pass --resume"),
-    (["train.py", "walk", "--resume", "--run-dir", "no/such/run"], "nothing to resume in no/such/run"),
-    (["train.py", "target", "--terrain", "jump", "--init-from", "no/such/ckpt", "--run-dir", "/tmp/none"],
-     "no checkpoint at no/such/ckpt"),
-    (["train.py", "setup", "--terrain", "jump", "--init-from", "x"], "--init-from applies to walk and target"),
-])
-def test_cli_bad_input_is_one_line_not_a_traceback(args, message):
-  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-  done = subprocess.run([sys.executable, *args], cwd=root, capture_output=True, text=True)
-  assert done.returncode == 2
-  assert message in done.stderr and "Traceback" not in done.stderr

@@ -90,9 +90,11 @@ def check_names(names) -> tuple:
 
 
 def load(names, with_setup: bool, heading_hold=None, setup_checkpoints: Optional[dict] = None,
-         walk_checkpoint=None):
+         walk_checkpoint=None, heading_hold_roles: str = "walk"):
   """(system.Setup, env, {artifact: Served}) of one row: the walk, then per artifact its setup
-  and target (module docstring), stacked in one Policies pytree with a role table."""
+  and target (module docstring), stacked in one Policies pytree with a role table. The heading
+  hold's (stance, swing) gains steer the walk once a target has handed back, or with
+  `heading_hold_roles` "gait" every policy on the walking gait throughout (actuation.py)."""
   names = check_names(names)
   serving = served(names, with_setup, setup_checkpoints)
   setup_cfgs = {n: ml_collections.ConfigDict(checkpoints.read_manifest(s.setup)["config"])
@@ -124,6 +126,7 @@ def load(names, with_setup: bool, heading_hold=None, setup_checkpoints: Optional
   env_cfg = setup_lib.system_env_config(gait, walk_cfg, motion_cfg,
                                         heading_hold if heading_hold is not None else (0.0, 0.0),
                                         "base")
+  env_cfg.heading_hold.roles = heading_hold_roles
   env_cfg.terrain, env_cfg.sequence_artifacts = terrain_lib.SEQUENCE, names
   # Every target's expert motion (keyframes, or the gait as its file reshapes it); the single-
   # artifact system's target reward (a setup-training signal) has no meaning over several.
@@ -222,6 +225,11 @@ def markdown(result: dict) -> str:
   names, runs = result["artifacts"], result["runs"]
   paper = PAPER.get(key_set(names), {})
   engine = ", native MuJoCo C" if result.get("backend") == "c" else ""
+  hold = result[ROWS[0]].get("heading_hold", (0.0, 0.0))
+  if any(hold):
+    steered = ("every policy on the walking gait" if result[ROWS[0]].get("heading_hold_roles") == "gait"
+               else "the walk after a hand-back")
+    engine += f", heading hold {hold[0]:g} / {hold[1]:g} on {steered}: not in the paper"
   lines = [f"| {len(names)} artifacts, {runs} runs (seed {result['seed']}{engine}) | Success % | Distance % "
            "| paper Success % | paper Distance % |", "|---|---|---|---|---|"]
   for row in ROWS:

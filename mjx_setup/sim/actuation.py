@@ -16,7 +16,7 @@ Both the MJX env and the native MuJoCo C replay call `motor_command` every physi
 
 A heading hold (`heading_hold`, off by default; not in the paper) can steer the walk policy's
 hip-yaw targets back toward the course heading, by default only after a target policy has handed
-back to it. The paper's robot state has no heading, so a walk policy cannot see that it has turned
+back to it, or (roles "gait") those of every policy on the walking gait, throughout. The paper's robot state has no heading, so a walk policy cannot see that it has turned
 (docs/training.md, "Heading hold": from the states a landing leaves, it drifts off course in ~20% of runs).
 """
 from __future__ import annotations
@@ -49,15 +49,23 @@ def default_heading_hold() -> ml_collections.ConfigDict:
       # Only once a target policy has handed back (state.info["returned"]): the walk-in before the
       # switch stays the walk the setup policy was trained with. False: whenever the walk acts.
       from_handback=True,
+      # "walk": the walk role alone (as from_handback says); "gait": whichever role acts while the
+      # walking gait drives (walk, setup and walking-target policies), never a keyframed motion.
+      roles="walk",
   ))
 
 
-def heading_hold(gains, from_handback: bool = True) -> ml_collections.ConfigDict:
+HOLD_ROLES = ("walk", "gait")
+
+
+def heading_hold(gains, from_handback: bool = True, roles: str = "walk") -> ml_collections.ConfigDict:
   """A heading hold of (stance, swing) gains. from_handback False: whenever the walk role acts,
-  which in a policy's own env (no roles in its info) is throughout, whatever policy acts."""
+  which in a policy's own env (no roles in its info) is throughout, whatever policy acts. roles
+  "gait": whenever the walking gait drives, whatever role acts (from_handback does not apply)."""
   hold = default_heading_hold()
   hold.stance, hold.swing = (float(g) for g in gains)
   hold.from_handback = from_handback
+  hold.roles = roles
   return hold
 
 
@@ -79,6 +87,8 @@ def check_heading_hold(hold, params) -> None:
   for key in ("stance", "swing"):
     if not hold[key] >= 0.0:
       raise ValueError(f"heading_hold.{key} must be >= 0 (rad per rad), got {hold[key]}")
+  if hold.get("roles", "walk") not in HOLD_ROLES:
+    raise ValueError(f"heading_hold.roles must be one of {list(HOLD_ROLES)}, got {hold.roles!r}")
   if heading_hold_on(hold) and params.mode != "pd_residual":
     raise ValueError(f"a heading hold moves the PD targets; actuation mode {params.mode!r} has none")
 

@@ -21,7 +21,7 @@ Guided curriculum (training/curriculum.py): assistive PD forces toward the exper
 a per-env level in `state.info["assist"]`, and random pushes on the base from
 `state.info["push_force"]`, both 0 when absent (an unwrapped or evaluation env); the terrain
 difficulty is per env already. Which policy acts (`state.info["role"]`, roles.py) matters only to
-the heading hold, which steers the walk alone.
+the heading hold, which steers the walk alone unless its roles are "gait".
 
 An episode succeeds (`config.success`) by reaching the goal ("goal": the walk policy and the whole
 switching system), or, for a target policy, by tau_theta: the artifact traversed and both feet on
@@ -112,6 +112,8 @@ class BipedEnv(Env):
     self._gait_scales_residual = config.get("gait_action_scales", "swing") == "swing_and_residual"
     hold = actuation_lib.heading_hold_of(config)
     self._heading_hold = hold if actuation_lib.heading_hold_on(hold) else None
+    # By motion index: whether it is the walking gait (the hold's sim.swing is the gait's legs).
+    self._gait_motions = jnp.asarray([module is reference_lib for module, _ in self.motions])
     data = mujoco.MjData(self.mj_model)
     self._data0 = mjx.put_data(self.mj_model, data)
     self._start_states = (start_states_lib.load(config.start_states, self.mj_model.nq, self.mj_model.nv)
@@ -236,9 +238,12 @@ class BipedEnv(Env):
     if self._heading_hold is not None:
       held = actuation_lib.heading_held(ref_joints, robot_state.yaw_of(sim.data.qpos[3:7]),
                                         sim.swing, self._heading_hold)
-      steering = role == roles.DEFAULT
-      if self._heading_hold.get("from_handback", True):   # (no "returned" key: no hand-back yet)
-        steering = steering & state.info.get("returned", jnp.zeros((), bool))
+      if self._heading_hold.get("roles", "walk") == "gait":
+        steering = self._gait_motions[motion]
+      else:
+        steering = role == roles.DEFAULT
+        if self._heading_hold.get("from_handback", True):   # (no "returned" key: no hand-back yet)
+          steering = steering & state.info.get("returned", jnp.zeros((), bool))
       ref_joints = jnp.where(steering, held, ref_joints)
     # The gait's base height is above the terrain under the robot; the jump's above the start ground.
     ground_z = jnp.where(above_terrain,

@@ -1,0 +1,47 @@
+"""Bad input to every command line (train.py, eval.py, the export and replay modules) is one line
+naming the bad value, exit status 2, never a traceback. Each case is its own subprocess."""
+import os
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.mark.parametrize("args, message", [
+    (["train.py", "walk", "--config", "no/such.json"], "config file not found: no/such.json"),
+    (["train.py", "target", "--terrain", "flat"], "no target policy for terrain 'flat'"),
+    (["train.py", "target"], "target needs --terrain"),
+    (["eval.py", "target", "--terrain", "jump", "--value-check"], "--value-check needs --walk-checkpoint"),
+    (["eval.py", "walk", "--checkpoint", "no/such/dir"], "no checkpoint at no/such/dir"),
+    (["eval.py", "target", "--terrain", "jump", "--assist", "1.5"], "--assist must be in [0, 1], got 1.5"),
+    (["eval.py", "walk", "--heading-hold", "0.2", "0.2"],
+     "--heading-hold goes with target, single or sequence, not walk"),
+    (["eval.py", "target", "--terrain", "jump", "--heading-hold", "0.2", "0.2", "--walk-checkpoint",
+      "assets/policies/walk/best"], "--heading-hold with target steers the target policy alone"),
+    (["eval.py", "target", "--terrain", "jump", "--heading-hold", "-0.1", "0"],
+     "heading_hold.stance must be >= 0 (rad per rad), got -0.1"),
+    (["eval.py", "walk", "--start-x-from", "feet"], "--start-x-from goes with single, not walk"),
+    (["train.py", "walk", "--heading-hold", "0.2", "0.2"], "--heading-hold applies to target and setup"),
+    (["train.py", "target", "--terrain", "hurdles", "--heading-hold", "0", "-0.2", "--print-config"],
+     "heading_hold.swing must be >= 0 (rad per rad), got -0.2"),
+    (["train.py", "setup", "--terrain", "jump", "--heading-hold", "-0.1", "0", "--print-config"],
+     "heading_hold must be (stance, swing) gains >= 0, got (-0.1, 0.0)"),
+    (["-m", "mjx_setup.policies.export", "--checkpoint", "no/such/dir", "--out", "/tmp/x"],
+     "no checkpoint at no/such/dir"),
+    (["-m", "mjx_setup.evaluation.replay", "--policy", "no/such.npz"], "exported policy not found: no/such.npz"),
+    (["eval.py", "single", "--terrain", "flat"], "unknown terrain 'flat' for single"),
+    (["eval.py", "export", "--backend", "c"], "--backend c is built for walk, target, single and sequence, not for export"),
+    (["eval.py", "walk", "--c-solver", "model"], "--c-solver goes with --backend c, not --backend mjx"),
+    (["eval.py", "sequence", "--without", "ramps"], "unknown artifact 'ramps' in --without"),
+    (["train.py", "walk", "--run-dir", "assets/policies/walk"],
+     "assets/policies/walk already holds a run (latest, best, config.json); pass --resume"),
+    (["train.py", "walk", "--resume", "--run-dir", "no/such/run"], "nothing to resume in no/such/run"),
+    (["train.py", "target", "--terrain", "jump", "--init-from", "no/such/ckpt", "--run-dir", "/tmp/none"],
+     "no checkpoint at no/such/ckpt"),
+    (["train.py", "setup", "--terrain", "jump", "--init-from", "x"], "--init-from applies to walk and target"),
+])
+def test_cli_bad_input_is_one_line_not_a_traceback(args, message):
+  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  done = subprocess.run([sys.executable, *args], cwd=root, capture_output=True, text=True)
+  assert done.returncode == 2
+  assert message in done.stderr and "Traceback" not in done.stderr
