@@ -16,8 +16,9 @@ Both the MJX env and the native MuJoCo C replay call `motor_command` every physi
 
 A heading hold (`heading_hold`, off by default; not in the paper) can steer the walk policy's
 hip-yaw targets back toward the course heading, by default only after a target policy has handed
-back to it, or (roles "gait") those of every policy on the walking gait, throughout. The paper's robot state has no heading, so a walk policy cannot see that it has turned
-(docs/training.md, "Heading hold": from the states a landing leaves, it drifts off course in ~20% of runs).
+back to it, or (roles "gait") those of every policy on the walking gait, throughout. The paper's
+robot state has no heading, so a walk policy cannot see that it has turned (docs/training.md,
+"Heading hold": from the states a landing leaves, it drifts off course in ~20% of runs).
 """
 from __future__ import annotations
 
