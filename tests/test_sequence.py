@@ -100,7 +100,7 @@ def test_a_row_counts_every_run_once(with_setup_row):
 
 
 def test_a_heading_hold_on_every_gait_role_is_set_and_labelled(with_setup_row):
-  setup, env, serving, (episodes, switches) = with_setup_row[:4]
+  _, env, serving, (episodes, switches) = with_setup_row[:4]
   _, held, _ = sequence.load(artifacts.NAMES, with_setup=False, heading_hold=(0.2, 0.1),
                              heading_hold_roles="gait")
   assert held.config.heading_hold.to_dict() == dict(stance=0.2, swing=0.1, from_handback=True,
