@@ -86,7 +86,10 @@ def parse_args(argv=None):
                  help="also write an animated GIF of one episode here: the first that succeeded, "
                       "else the first (single: of the Setup Policy row; needs OpenGL: OSMesa/EGL)")
   p.add_argument("--strip", type=pathlib.Path, default=None,
-                 help="also write a picture sequence (PNG, 8 frames side by side) of that episode")
+                 help="also write a picture sequence (PNG, 8 frames side by side) of that episode; "
+                      "sequence: of the With Setup row's first run that reached the goal (else "
+                      "the farthest of its first 8): the start, the middle of each artifact it "
+                      "reached and its end, the camera following the robot")
   p.add_argument("--record", action="store_true",
                  help="also store the results in the checkpoint's manifest.json (key 'evaluation', "
                       "or 'evaluation_stochastic' with --stochastic)")
@@ -108,6 +111,11 @@ def parse_args(argv=None):
                       "per rad of heading, both >= 0 (not in the paper; default: the setup run's "
                       "config, 0 0 = off; docs/training.md \"Heading hold\"); target: steer the "
                       "target policy alone the same way, throughout (default off)")
+  p.add_argument("--heading-hold-lateral", type=float, default=None, metavar="RAD_PER_M",
+                 help="with --heading-hold: aim the held heading back at the course's centre line, "
+                      "atan(RAD_PER_M x side offset) rad toward it, so a robot that drifted "
+                      "sideways walks back to the middle instead of on parallel to the course "
+                      "(>= 0; default 0; not in the paper)")
   p.add_argument("--heading-hold-roles", choices=("walk", "gait"), default=None,
                  help="sequence, with --heading-hold: the policies it steers: 'walk', the walk "
                       "policy once a target has handed back (default), or 'gait', every policy "
@@ -172,6 +180,12 @@ def main(argv=None):
   if args.c_solver is not None and args.backend != "c":
     raise ValueError(f"--c-solver goes with --backend c, not --backend {args.backend}")
   args.c_solver = args.c_solver or "converged"
+  if args.heading_hold_lateral is not None:
+    if args.heading_hold is None:
+      raise ValueError("--heading-hold-lateral goes with --heading-hold")
+    if not args.heading_hold_lateral >= 0.0:
+      raise ValueError(f"--heading-hold-lateral must be >= 0 (rad per m), got {args.heading_hold_lateral}")
+    args.heading_hold = (*args.heading_hold, args.heading_hold_lateral)
   if args.heading_hold_roles is not None and (args.kind != "sequence" or args.heading_hold is None):
     raise ValueError("--heading-hold-roles goes with sequence and --heading-hold")
   if args.heading_hold_roles == "gait" and args.backend == "c":
@@ -267,8 +281,8 @@ def main(argv=None):
            + (", native MuJoCo C)" if args.backend == "c" else ")"))
   if args.heading_hold is not None:
     result.update(heading_hold=list(args.heading_hold))
-    record_as += "_heading_hold"
-    title += f" with a heading hold {args.heading_hold[0]:g} / {args.heading_hold[1]:g} (not in the paper)"
+    record_as += "_heading_hold" + lateral_suffix(args.heading_hold)
+    title += f" with a heading hold {actuation.hold_words(args.heading_hold)} (not in the paper)"
   if args.assist:
     result.update(assist=args.assist)
     record_as += f"_assist{args.assist:g}"
@@ -292,6 +306,11 @@ def where(failed: dict, terrain: str) -> str:
   """Episodes.failed_where as words."""
   return (f"{failed['before']:.1f}% before the {terrain} artifact, {failed['over']:.1f}% over it, "
           f"{failed['past']:.1f}% past its end")
+
+
+def lateral_suffix(hold) -> str:
+  """'_lateral<k>' for a heading hold aimed at the centre line: results files and keys apart."""
+  return f"_lateral{hold[2]:g}" if hold is not None and len(hold) > 2 and hold[2] else ""
 
 
 def pictures(args, grid, episodes):
@@ -338,9 +357,10 @@ def sequence_eval(args):
   import time
   from mjx_setup import paths
   from mjx_setup.policies import system_rollout
+  from mjx_setup.sim import terrain as terrain_lib
   for flag, value in (("--terrain", args.terrain), ("--checkpoint", args.checkpoint),
                       ("--target-checkpoint", args.target_checkpoint), ("--start-x-from", args.start_x_from),
-                      ("--save-states", args.save_states), ("--gif", args.gif), ("--strip", args.strip)):
+                      ("--save-states", args.save_states), ("--gif", args.gif)):
     if value is not None:
       raise ValueError(f"{flag} does not go with sequence")
   if args.stochastic or args.value_check or args.assist or args.record:
@@ -355,6 +375,8 @@ def sequence_eval(args):
   sampled = system.role_indices([r for r in roles.split(",") if r])
   if args.backend == "c" and set(sampled) - {system.SWITCH}:
     raise ValueError("--backend c runs the mean torques (the switch sampled or not)")
+  if args.backend == "c" and args.strip:
+    raise ValueError("--strip does not go with --backend c (the C replay keeps no trajectory)")
   key = jax.random.PRNGKey(args.seed)
   result = {"runs": args.episodes, "artifacts": list(names), "seed": args.seed}
   seconds = {"compile": 0.0, "run": 0.0}
@@ -406,11 +428,20 @@ def sequence_eval(args):
                 start=f"{sequence.START_BEFORE} m before the first artifact", engine=engine(),
                 **backend(args))
   held = ("_heading_hold" + ("_gait" if args.heading_hold_roles == "gait" else "")
-          if any(args.heading_hold or ()) else "")
+          + lateral_suffix(args.heading_hold) if any(args.heading_hold or ()) else "")
   written = sequence.write(args.out or pathlib.Path("runs") / "eval", result, shown, grid,
                            held + ("_native_c" if args.backend == "c" else ""))
   print(written["md"].read_text(), end="")
   print(f"wrote {', '.join(str(p) for p in written.values())}")
+  if args.strip:
+    from mjx_setup.sim import render
+    run = shown.shown
+    course = [(str(terrain_lib.TERRAIN_NAMES[kind]), float(start), float(end)) for kind, start, end in
+              zip(shown.artifact_types[run], shown.artifact_starts[run], shown.artifact_ends[run])
+              if kind != terrain_lib.FLAT]
+    labels = render.course_strip(grid, shown.heights, shown.trajectory, course, args.strip)
+    print(f"wrote {args.strip} (run {run}, {'reached the goal' if shown.success[run] else 'failed'}: "
+          f"{'; '.join(labels)})")
   if args.json:
     print(json.dumps(result))
   return 0
@@ -501,10 +532,12 @@ def single(args):
           "states of the setup policy)")
   report = {**rows, **settings}
   if args.record:   # one key per protocol: start reading, heading hold, a target not the run's
-    held = actuation.heading_hold_on(actuation.heading_hold_of(env.config))
+    hold_cfg = actuation.heading_hold_of(env.config)
+    held = actuation.heading_hold_on(hold_cfg)
     other_target = paths.locate(target).resolve() != paths.locate(cfg["target_checkpoint"]).resolve()
     checkpoints.record(checkpoint, f"evaluation_single_{start_x_from}_start"
-                       + ("_heading_hold" if held else "")
+                       + ("_heading_hold" + lateral_suffix((0, 0, hold_cfg.get("lateral", 0.0)))
+                          if held else "")
                        + (f"_target_{pathlib.Path(target).name}" if other_target else "")
                        + ("_native_c" if args.backend == "c" else ""), report)
   if args.json:

@@ -33,6 +33,8 @@ import pytest
     (["eval.py", "export", "--backend", "c"], "--backend c is built for walk, target, single and sequence, not for export"),
     (["eval.py", "walk", "--c-solver", "model"], "--c-solver goes with --backend c, not --backend mjx"),
     (["eval.py", "sequence", "--without", "ramps"], "unknown artifact 'ramps' in --without"),
+    (["eval.py", "sequence", "--backend", "c", "--strip", "s.png"],
+     "--strip does not go with --backend c (the C replay keeps no trajectory)"),
     (["train.py", "walk", "--run-dir", "assets/policies/walk"],
      "assets/policies/walk already holds a run (latest, best, config.json); pass --resume"),
     (["train.py", "walk", "--resume", "--run-dir", "no/such/run"], "nothing to resume in no/such/run"),

@@ -32,3 +32,19 @@ def test_episode_strip_puts_evenly_timed_frames_side_by_side(tmp_path):
   tiles = [strip[:, i * 160:(i + 1) * 160] for i in range(4)]
   assert all(t.std() > 10.0 for t in tiles)            # none blank
   assert not np.array_equal(tiles[0], tiles[-1])      # the robot moved between them
+
+
+def test_course_strip_shows_the_start_each_reached_artifact_and_the_end(tmp_path):
+  grid = terrain_lib.grid_for("sequence")
+  model = robot.load_model(grid)
+  heights = np.zeros((grid.nrow, grid.ncol), np.float32)
+  qpos = np.tile(model.qpos0, (101, 1))
+  qpos[:, 0] = np.linspace(0.0, 10.0, 101)        # 0.1 m a step
+  qpos[:, 2] = robot.STAND_HEIGHT
+  course = [("gaps", 2.0, 3.0), ("stairs", 6.0, 8.0), ("stones", 12.0, 14.0)]   # stones not reached
+  labels = render.course_strip(grid, heights, qpos, course, tmp_path / "course.png",
+                               size=(120, 160), dt=0.5)
+  assert labels == ["start, t = 0.0 s", "gaps, t = 12.5 s", "stairs, t = 35.0 s", "end, t = 50.0 s"]
+  strip = np.asarray(Image.open(tmp_path / "course.png").convert("L"), np.float32)
+  assert strip.shape == (120, 4 * 160)
+  assert all(strip[:, i * 160:(i + 1) * 160].std() > 10.0 for i in range(4))   # none blank

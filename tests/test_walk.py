@@ -347,3 +347,29 @@ def test_native_c_replay_ends_a_target_episode_at_tau_theta_as_mjx_does():
     np.testing.assert_allclose(run.distance[run.success], 1.0)
   both = in_mjx.success & in_c.success
   np.testing.assert_allclose(in_c.steps[both], in_mjx.steps[both], rtol=0.25)
+
+
+def test_lateral_heading_hold_aims_back_at_the_centre_line():
+  """With a lateral gain the held heading is atan(lateral * y) toward y = 0: a robot on course
+  heading but 1 m to the left (y > 0) is steered right, one already aimed back that way is left
+  alone, and a negative gain is refused."""
+  hold = actuation.heading_hold((0.2, 0.2, 0.5), from_handback=False)
+  ref = np.zeros(12, np.float32)
+  left_swings = np.array([0.0, 1.0])
+  hip = {side: robot.JOINTS.index(f"{side}_hip_z") for side in robot.SIDES}
+  steered = actuation.heading_held(ref, 0.0, left_swings, hold, 1.0)
+  np.testing.assert_allclose(steered[hip["right"]], 0.2 * np.arctan(0.5), atol=1e-7)   # stance
+  np.testing.assert_allclose(steered[hip["left"]], -0.2 * np.arctan(0.5), atol=1e-7)   # swing
+  np.testing.assert_allclose(np.asarray(actuation.heading_held(   # the env's jax path alike
+      jnp.asarray(ref), jnp.float32(0.0), jnp.asarray(left_swings), hold, jnp.float32(1.0))), steered,
+      atol=1e-6)
+  aimed = actuation.heading_held(ref, -np.arctan(0.5), left_swings, hold, 1.0)
+  np.testing.assert_allclose(aimed, ref, atol=1e-7)
+  np.testing.assert_array_equal(actuation.heading_held(ref, 0.3, left_swings, hold),   # no y: heading
+                                actuation.heading_held(ref, 0.3, left_swings,
+                                                       actuation.heading_hold((0.2, 0.2)), 5.0))
+  params = actuation.default_params()
+  params.mode = "pd_residual"
+  hold.lateral = -0.5
+  with pytest.raises(ValueError, match="lateral must be >= 0"):
+    actuation.check_heading_hold(hold, params)

@@ -214,7 +214,8 @@ def _episode(sim, e, horizon, seed):
     # The heading hold steers the walk (after a hand-back, unless it is set to steer always).
     if actuation.heading_hold_on(hold) and int(info["role"][0]) == controller.DEFAULT and (
         bool(info["returned"][0]) or not hold.get("from_handback", True)):
-      ref = actuation.heading_held(ref, float(robot_state.yaw_of(data.qpos[3:7])), swing, hold)
+      ref = actuation.heading_held(ref, float(robot_state.yaw_of(data.qpos[3:7])), swing, hold,
+                                   float(data.qpos[1]))
     for _ in range(cfg.substeps):   # the motor command is feedback at the physics rate, as in MJX
       data.ctrl[:] = actuation.motor_command(action, ref, data.qpos[qj], data.qvel[vj], cfg.actuation)
       mujoco.mj_step(model, data)

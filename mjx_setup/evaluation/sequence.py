@@ -35,6 +35,7 @@ from mjx_setup.policies import controller
 from mjx_setup.policies import saved
 from mjx_setup.policies import setup as setup_lib
 from mjx_setup.policies import system
+from mjx_setup.sim import actuation
 from mjx_setup.sim import env as env_lib
 from mjx_setup.sim import oracle as oracle_lib
 from mjx_setup.sim import terrain as terrain_lib
@@ -229,7 +230,7 @@ def markdown(result: dict) -> str:
   if any(hold):
     steered = ("every policy on the walking gait" if result[ROWS[0]].get("heading_hold_roles") == "gait"
                else "the walk after a hand-back")
-    engine += f", heading hold {hold[0]:g} / {hold[1]:g} on {steered}: not in the paper"
+    engine += f", heading hold {actuation.hold_words(hold)} on {steered}: not in the paper"
   lines = [f"| {len(names)} artifacts, {runs} runs (seed {result['seed']}{engine}) | Success % | Distance % "
            "| paper Success % | paper Distance % |", "|---|---|---|---|---|"]
   for row in ROWS:

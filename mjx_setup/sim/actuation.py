@@ -47,6 +47,10 @@ def default_heading_hold() -> ml_collections.ConfigDict:
   return ml_collections.ConfigDict(dict(
       stance=0.0,   # rad of the stance leg's hip-yaw target per rad of heading: turns the pelvis back
       swing=0.0,    # rad of the swing leg's per rad of heading, opposite: points the next foot back
+      # rad of heading per m of side offset (through atan) that the hold aims back toward the
+      # course's centre line, y = 0: 0 holds the heading alone (a walker that drifted sideways
+      # walks on parallel to the course); > 0 also steers it back to the middle
+      lateral=0.0,
       # Only once a target policy has handed back (state.info["returned"]): the walk-in before the
       # switch stays the walk the setup policy was trained with. False: whenever the walk acts.
       from_handback=True,
@@ -60,14 +64,24 @@ HOLD_ROLES = ("walk", "gait")
 
 
 def heading_hold(gains, from_handback: bool = True, roles: str = "walk") -> ml_collections.ConfigDict:
-  """A heading hold of (stance, swing) gains. from_handback False: whenever the walk role acts,
+  """A heading hold of (stance, swing[, lateral]) gains. from_handback False: whenever the walk role acts,
   which in a policy's own env (no roles in its info) is throughout, whatever policy acts. roles
   "gait": whenever the walking gait drives, whatever role acts (from_handback does not apply)."""
   hold = default_heading_hold()
-  hold.stance, hold.swing = (float(g) for g in gains)
+  gains = [float(g) for g in gains]
+  if len(gains) not in (2, 3):
+    raise ValueError(f"heading_hold must be (stance, swing[, lateral]) gains, got {tuple(gains)}")
+  hold.stance, hold.swing = gains[:2]
+  hold.lateral = gains[2] if len(gains) == 3 else 0.0
   hold.from_handback = from_handback
   hold.roles = roles
   return hold
+
+
+def hold_words(gains) -> str:
+  """A heading hold's (stance, swing[, lateral]) gains as words for results' titles."""
+  lateral = f", lateral {gains[2]:g} rad/m" if len(gains) > 2 and gains[2] else ""
+  return f"{gains[0]:g} / {gains[1]:g}{lateral}"
 
 
 def heading_hold_of(env_config) -> ml_collections.ConfigDict:
@@ -88,18 +102,23 @@ def check_heading_hold(hold, params) -> None:
   for key in ("stance", "swing"):
     if not hold[key] >= 0.0:
       raise ValueError(f"heading_hold.{key} must be >= 0 (rad per rad), got {hold[key]}")
+  if not hold.get("lateral", 0.0) >= 0.0:
+    raise ValueError(f"heading_hold.lateral must be >= 0 (rad per m), got {hold.lateral}")
   if hold.get("roles", "walk") not in HOLD_ROLES:
     raise ValueError(f"heading_hold.roles must be one of {list(HOLD_ROLES)}, got {hold.roles!r}")
   if heading_hold_on(hold) and params.mode != "pd_residual":
     raise ValueError(f"a heading hold moves the PD targets; actuation mode {params.mode!r} has none")
 
 
-def heading_held(ref_joints, yaw, swing, hold):
+def heading_held(ref_joints, yaw, swing, hold, y=0.0):
   """`ref_joints` with the hip-yaw targets moved by the heading hold: at heading `yaw` (rad, 0
-  along the course), the stance leg's by +hold.stance * yaw and the swing leg's (swing: (2,) one-hot,
-  right then left) by -hold.swing * yaw. Works on jax and NumPy arrays alike."""
+  along the course) and side offset `y` (m), with e = yaw + atan(hold.lateral * y) the heading's
+  error from one aimed back at the centre line, the stance leg's by +hold.stance * e and the swing
+  leg's (swing: (2,) one-hot, right then left) by -hold.swing * e. Works on jax and NumPy arrays
+  alike."""
   xp = np if isinstance(ref_joints, np.ndarray) else jnp
-  offset = xp.where(swing > 0.5, -hold.swing * yaw, hold.stance * yaw)
+  error = yaw + xp.arctan(hold.get("lateral", 0.0) * y)
+  offset = xp.where(swing > 0.5, -hold.swing * error, hold.stance * error)
   hip = xp.asarray(HIP_YAW)
   if xp is np:
     out = ref_joints.copy()

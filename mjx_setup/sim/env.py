@@ -237,7 +237,7 @@ class BipedEnv(Env):
                                                      self._gait_scales_residual)
     if self._heading_hold is not None:
       held = actuation_lib.heading_held(ref_joints, robot_state.yaw_of(sim.data.qpos[3:7]),
-                                        sim.swing, self._heading_hold)
+                                        sim.swing, self._heading_hold, sim.data.qpos[1])
       if self._heading_hold.get("roles", "walk") == "gait":
         steering = self._gait_motions[motion]
       else:

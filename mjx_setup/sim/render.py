@@ -86,20 +86,48 @@ def episode_strip(grid: terrain_lib.GridSpec, heights, trajectory, path, count: 
   """A picture sequence of one episode in one PNG: `count` frames evenly spaced in time, side by
   side, from one fixed camera, front-left of the path (so the robot moves across the frames and the
   terrain stays put), each labelled with its time. Returns the frame times (s)."""
-  from PIL import Image, ImageDraw
   trajectory = np.asarray(trajectory)
   steps = np.unique(np.linspace(0, len(trajectory) - 1, count).round().astype(int))
   x_mid = 0.5 * (trajectory[:, 0].min() + trajectory[:, 0].max())
   span = trajectory[:, 0].max() - trajectory[:, 0].min()
   frames = _frames(grid, heights, trajectory[steps], lambda q: [x_mid, 0.0, 0.6],
                    (max(3.0, 1.6 * span + 2.0), 70.0, -12.0), size)
-  strip = Image.new("RGB", (size[1] * len(steps), size[0]))
-  for i, (step, frame) in enumerate(zip(steps, frames)):
+  _save_strip(frames, [f"t = {step * dt:.2f} s" for step in steps], size, path)
+  return [float(step * dt) for step in steps]
+
+
+def course_strip(grid: terrain_lib.GridSpec, heights, trajectory, artifacts, path,
+                 size=(320, 400), dt: float = 1.0 / 60.0):
+  """A picture sequence of one run over a course in one PNG: the start, the robot over the middle of
+  each artifact it reached (`artifacts`: (name, start x, end x) in course order) and its last step,
+  the camera following the base from the front left (one fixed camera would show a 35 m course too
+  small). Returns the frames' labels."""
+  trajectory = np.asarray(trajectory)
+  steps, labels = [0], ["start"]
+  for name, start, end in artifacts:
+    over = np.flatnonzero(trajectory[:, 0] >= 0.5 * (start + end))
+    if over.size:
+      steps.append(int(over[0]))
+      labels.append(name)
+  steps.append(len(trajectory) - 1)
+  labels.append("end")
+  labels = [f"{label}, t = {step * dt:.1f} s" for step, label in zip(steps, labels)]
+  frames = _frames(grid, heights, trajectory[steps], lambda q: [q[0], q[1], 0.5],
+                   (3.2, 60.0, -15.0), size)
+  _save_strip(frames, labels, size, path)
+  return labels
+
+
+def _save_strip(frames, labels, size, path):
+  """The frames side by side in one PNG, each labelled at its top left."""
+  from PIL import Image, ImageDraw
+  frames = list(frames)
+  strip = Image.new("RGB", (size[1] * len(frames), size[0]))
+  for i, (label, frame) in enumerate(zip(labels, frames)):
     tile = Image.fromarray(frame)
-    ImageDraw.Draw(tile).text((8, 6), f"t = {step * dt:.2f} s", fill=(0, 0, 0))
+    ImageDraw.Draw(tile).text((8, 6), label, fill=(0, 0, 0))
     strip.paste(tile, (i * size[1], 0))
   strip.save(path)
-  return [float(step * dt) for step in steps]
 
 
 def render(terrain: str, out: pathlib.Path, seed: int = 0, difficulty: float = 1.0,
