@@ -156,9 +156,6 @@ def parse_args(argv=None):
 
 def main(argv=None):
   args = parse_args(argv)
-  if args.gif or args.strip:   # before MuJoCo is imported: its renderer picks the GL backend then
-    import os
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
   import jax
   from mjx_setup import cli
   from mjx_setup import paths

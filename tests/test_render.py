@@ -1,4 +1,8 @@
 """Pictures: the offscreen renderer draws the robot on a terrain, and the depth image is saved."""
+import os
+import subprocess
+import sys
+
 import numpy as np
 from PIL import Image
 
@@ -48,3 +52,13 @@ def test_course_strip_shows_the_start_each_reached_artifact_and_the_end(tmp_path
   strip = np.asarray(Image.open(tmp_path / "course.png").convert("L"), np.float32)
   assert strip.shape == (120, 4 * 160)
   assert all(strip[:, i * 160:(i + 1) * 160].std() > 10.0 for i in range(4))   # none blank
+
+
+def test_the_package_picks_offscreen_gl_before_mujoco_is_imported():
+  """mjx_setup imports mujoco at its own import, so it, not a CLI, must choose the GL backend:
+  with MUJOCO_GL unset, MuJoCo's renderer is OSMesa's (not GLFW's, which fails headless)."""
+  env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+  done = subprocess.run([sys.executable, "-c", "import mjx_setup; from mujoco import gl_context; "
+                         "print(gl_context.GLContext.__module__)"], env=env, capture_output=True,
+                        text=True, check=True)
+  assert done.stdout.strip().endswith("osmesa")

@@ -8,20 +8,16 @@ ray-cast (mjx_setup.depth), rendered with matplotlib.
 from __future__ import annotations
 
 import argparse
-import os
 import pathlib
 
-# MuJoCo picks its GL backend when first imported: this only helps if nothing imported it yet.
-os.environ.setdefault("MUJOCO_GL", "osmesa")
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from mjx_setup.sim import depth as depth_lib  # noqa: E402
-from mjx_setup.sim import robot  # noqa: E402
-from mjx_setup.sim import terrain as terrain_lib  # noqa: E402
+from mjx_setup.sim import depth as depth_lib
+from mjx_setup.sim import robot
+from mjx_setup.sim import terrain as terrain_lib
 
 
 def scene_image(model, data, lookat, distance, azimuth=90.0, elevation=-20.0, size=(480, 640)):
