@@ -108,8 +108,8 @@ def course_strip(grid: terrain_lib.GridSpec, heights, trajectory, artifacts, pat
   steps.append(len(trajectory) - 1)
   labels.append("end")
   labels = [f"{label}, t = {step * dt:.1f} s" for step, label in zip(steps, labels)]
-  frames = _frames(grid, heights, trajectory[steps], lambda q: [q[0], q[1], 0.5],
-                   (3.2, 60.0, -15.0), size)
+  frames = _frames(grid, heights, trajectory[steps], lambda q: [q[0], q[1], q[2] - 0.45],
+                   (3.2, 60.0, -15.0), size)   # aimed at the legs, on the stairs' top step too
   _save_strip(frames, labels, size, path)
   return labels
 
