@@ -103,8 +103,8 @@ def test_a_heading_hold_on_every_gait_role_is_set_and_labelled(with_setup_row):
   _, env, serving, (episodes, switches) = with_setup_row[:4]
   _, held, _ = sequence.load(artifacts.NAMES, with_setup=False, heading_hold=(0.2, 0.1),
                              heading_hold_roles="gait")
-  assert held.config.heading_hold.to_dict() == dict(stance=0.2, swing=0.1, from_handback=True,
-                                                    roles="gait")
+  assert held.config.heading_hold.to_dict() == dict(stance=0.2, swing=0.1, lateral=0.0,
+                                                    from_handback=True, roles="gait")
   assert env.config.heading_hold.stance == 0.0   # off unless asked
   result = {"artifacts": list(artifacts.NAMES), "runs": EPISODES, "seed": 5}
   for row in sequence.ROWS:
@@ -113,6 +113,10 @@ def test_a_heading_hold_on_every_gait_role_is_set_and_labelled(with_setup_row):
   for row in sequence.ROWS:
     result[row].update(heading_hold=[0.2, 0.1], heading_hold_roles="gait")
   assert ("heading hold 0.2 / 0.1 on every policy on the walking gait: not in the paper"
+          in sequence.markdown(result).splitlines()[0])
+  for row in sequence.ROWS:
+    result[row].update(heading_hold=[0.2, 0.1, 0.5])
+  assert ("heading hold 0.2 / 0.1, lateral 0.5 rad/m on every policy on the walking gait"
           in sequence.markdown(result).splitlines()[0])
 
 

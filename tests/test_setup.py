@@ -357,7 +357,8 @@ def test_setup_training_runs_past_the_goal_and_evaluation_ends_there(tmp_path):
   cfg.heading_hold = (0.2, 0.1)
   for env_cfg in (setup_ppo.training_env_config(cfg, walk_cfg, target_cfg),
                   setup_lib.system_env_config(cfg, walk_cfg, target_cfg)):
-    assert env_cfg.heading_hold.to_dict() == dict(stance=0.2, swing=0.1, from_handback=True, roles="walk")
+    assert env_cfg.heading_hold.to_dict() == dict(stance=0.2, swing=0.1, lateral=0.0, from_handback=True,
+                                                  roles="walk")
   cfg.heading_hold = (0.2, -0.1)
   with pytest.raises(ValueError, match=r"heading_hold .* got \(0.2, -0.1\)"):
     setup_config.check_config(cfg)
@@ -453,7 +454,7 @@ def test_eval_single_writes_the_papers_table(setup_run, capsys):
   assert 0.7 < float(states.qpos[:, 2].min()) and float(states.qpos[:, 2].max()) < 1.3
   assert report["sampled_roles"] == ["default", "setup"]   # (test_system covers the mean actions)
   assert report["env_steps"] == 96
-  assert report["heading_hold"] == dict(stance=0.2, swing=0.1, from_handback=True, roles="walk")
+  assert report["heading_hold"] == dict(stance=0.2, swing=0.1, lateral=0.0, from_handback=True, roles="walk")
   assert report["start_x_from"] == "feet"
   table = (tmp / "results" / "single_jump.md").read_text()
   assert "No Setup Policy" in table and "82.2" in table and "1.5" in table
