@@ -278,7 +278,7 @@ def main(argv=None):
            + (", native MuJoCo C)" if args.backend == "c" else ")"))
   if args.heading_hold is not None:
     result.update(heading_hold=list(args.heading_hold))
-    record_as += "_heading_hold" + lateral_suffix(args.heading_hold)
+    record_as += "_heading_hold" + lateral_suffix(args.heading_hold_lateral)
     title += f" with a heading hold {actuation.hold_words(args.heading_hold)} (not in the paper)"
   if args.assist:
     result.update(assist=args.assist)
@@ -305,9 +305,9 @@ def where(failed: dict, terrain: str) -> str:
           f"{failed['past']:.1f}% past its end")
 
 
-def lateral_suffix(hold) -> str:
+def lateral_suffix(lateral) -> str:
   """'_lateral<k>' for a heading hold aimed at the centre line: results files and keys apart."""
-  return f"_lateral{hold[2]:g}" if hold is not None and len(hold) > 2 and hold[2] else ""
+  return f"_lateral{lateral:g}" if lateral else ""
 
 
 def pictures(args, grid, episodes):
@@ -425,7 +425,7 @@ def sequence_eval(args):
                 start=f"{sequence.START_BEFORE} m before the first artifact", engine=engine(),
                 **backend(args))
   held = ("_heading_hold" + ("_gait" if args.heading_hold_roles == "gait" else "")
-          + lateral_suffix(args.heading_hold) if any(args.heading_hold or ()) else "")
+          + lateral_suffix(args.heading_hold_lateral) if any(args.heading_hold or ()) else "")
   written = sequence.write(args.out or pathlib.Path("runs") / "eval", result, shown, grid,
                            held + ("_native_c" if args.backend == "c" else ""))
   print(written["md"].read_text(), end="")
@@ -533,8 +533,7 @@ def single(args):
     held = actuation.heading_hold_on(hold_cfg)
     other_target = paths.locate(target).resolve() != paths.locate(cfg["target_checkpoint"]).resolve()
     checkpoints.record(checkpoint, f"evaluation_single_{start_x_from}_start"
-                       + ("_heading_hold" + lateral_suffix((0, 0, hold_cfg.get("lateral", 0.0)))
-                          if held else "")
+                       + ("_heading_hold" + lateral_suffix(hold_cfg.get("lateral", 0.0)) if held else "")
                        + (f"_target_{pathlib.Path(target).name}" if other_target else "")
                        + ("_native_c" if args.backend == "c" else ""), report)
   if args.json:

@@ -117,7 +117,8 @@ def heading_held(ref_joints, yaw, swing, hold, y=0.0):
   leg's (swing: (2,) one-hot, right then left) by -hold.swing * e. Works on jax and NumPy arrays
   alike."""
   xp = np if isinstance(ref_joints, np.ndarray) else jnp
-  error = yaw + xp.arctan(hold.get("lateral", 0.0) * y)
+  lateral = hold.get("lateral", 0.0)   # (0: the env's step program stays the heading-only one)
+  error = yaw + xp.arctan(lateral * y) if lateral else yaw
   offset = xp.where(swing > 0.5, -hold.swing * error, hold.stance * error)
   hip = xp.asarray(HIP_YAW)
   if xp is np:
