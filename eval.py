@@ -43,7 +43,8 @@ shipped target alone, else by the walk (named in the output). Prints success and
 failures by artifact and on flat ground, and who served each artifact, beside the paper's; writes
 sequence_<set>.md/.json/.png to --out; the last stdout line is {"runs": N, "artifacts": [...],
 "with_setup": {"success", "distance", "failures", "roles"}, "without_setup": {...}, "seconds":
-{"compile", "run"}}. --backend c replays both rows in native MuJoCo C (files named *_native_c).
+{"compile", "run"}}; --rows with_setup (or without_setup) runs one row only (files named
+*_with_setup). --backend c replays the rows in native MuJoCo C (files named *_native_c).
 """
 from __future__ import annotations
 
@@ -73,6 +74,10 @@ def parse_args(argv=None):
   p.add_argument("--without", default="",
                  help="sequence: comma-separated artifacts to leave out (e.g. jump: the paper's "
                       "four-artifact table)")
+  p.add_argument("--rows", default=None,
+                 help="sequence: comma-separated rows of the table to run (without_setup, "
+                      "with_setup; default both); one row halves the time, e.g. to re-measure the "
+                      "with-setup row after a new setup policy")
   p.add_argument("--horizon", type=int, default=None,
                  help="policy steps per episode (default: the run's episode_length; 1200 for "
                       "No Setup Policy; sequence: the course at 0.5 m/s)")
@@ -174,6 +179,8 @@ def main(argv=None):
     raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
   if args.without and args.kind != "sequence":
     raise ValueError(f"--without goes with sequence, not {args.kind}")
+  if args.rows is not None and args.kind != "sequence":
+    raise ValueError(f"--rows goes with sequence, not {args.kind}")
   if args.c_solver is not None and args.backend != "c":
     raise ValueError(f"--c-solver goes with --backend c, not --backend {args.backend}")
   args.c_solver = args.c_solver or "converged"
@@ -374,11 +381,12 @@ def sequence_eval(args):
     raise ValueError("--backend c runs the mean torques (the switch sampled or not)")
   if args.backend == "c" and args.strip:
     raise ValueError("--strip does not go with --backend c (the C replay keeps no trajectory)")
+  rows = sequence.check_rows(args.rows.split(",") if args.rows else sequence.ROWS)
   key = jax.random.PRNGKey(args.seed)
   result = {"runs": args.episodes, "artifacts": list(names), "seed": args.seed}
   seconds = {"compile": 0.0, "run": 0.0}
   shown = grid = None
-  for row in sequence.ROWS:
+  for row in rows:
     setup, env, serving = sequence.load(names, row == "with_setup", args.heading_hold,
                                         walk_checkpoint=args.walk_checkpoint,
                                         heading_hold_roles=args.heading_hold_roles or "walk")
@@ -419,15 +427,17 @@ def sequence_eval(args):
     print(f"{sequence.ROW_NAMES[row]}: Success {result[row]['success']:.1f}%  Distance "
           f"{result[row]['distance']:.1f}%  failures {result[row]['failures']}  "
           f"({compile_s:.0f} s compile, {run_s:.0f} s run)")
-    if row == "with_setup":
+    if row == "with_setup" or shown is None:
       shown, grid = episodes, env.grid
   result.update(seconds=seconds, sampled_roles=[system.SAMPLED_NAMES[r] for r in sampled],
                 start=f"{sequence.START_BEFORE} m before the first artifact", engine=engine(),
                 **backend(args))
   held = ("_heading_hold" + ("_gait" if args.heading_hold_roles == "gait" else "")
           + lateral_suffix(args.heading_hold_lateral) if any(args.heading_hold or ()) else "")
+  # A one-row run is named by its row, so it never stands in for a two-row table.
   written = sequence.write(args.out or pathlib.Path("runs") / "eval", result, shown, grid,
-                           held + ("_native_c" if args.backend == "c" else ""))
+                           held + ("_native_c" if args.backend == "c" else "")
+                           + (f"_{rows[0]}" if len(rows) == 1 else ""))
   print(written["md"].read_text(), end="")
   print(f"wrote {', '.join(str(p) for p in written.values())}")
   if args.strip:

@@ -120,6 +120,22 @@ def test_a_heading_hold_on_every_gait_role_is_set_and_labelled(with_setup_row):
           in sequence.markdown(result).splitlines()[0])
 
 
+def test_a_one_row_table_names_only_that_row(with_setup_row, tmp_path):
+  _, env, serving, (episodes, switches) = with_setup_row[:4]
+  result = {"artifacts": list(artifacts.NAMES), "runs": EPISODES, "seed": 5,
+            "with_setup": sequence.summarise(episodes, switches, serving, env.grid)}
+  assert sequence.ran(result) == ("with_setup",)
+  table = sequence.markdown(result)
+  assert "| With Setup Policies |" in table and "Without Setup Policies" not in table
+  written = sequence.write(tmp_path, result, episodes, env.grid)
+  assert written["png"].stat().st_size > 0 and "With Setup" in written["md"].read_text()
+  assert sequence.check_rows(["with_setup", "without_setup"]) == sequence.ROWS   # the table's order
+  with pytest.raises(ValueError, match="unknown row 'setup' in --rows"):
+    sequence.check_rows(["setup"])
+  with pytest.raises(ValueError, match="distinct rows"):
+    sequence.check_rows(["with_setup", "with_setup"])
+
+
 def test_zones_reach_from_detection_to_past_the_end_and_do_not_overlap():
   starts = np.array([[3.0, 9.0, 15.0]])
   ends = np.array([[6.7, 9.3, 17.0]])
@@ -148,6 +164,8 @@ def test_bad_sequence_input_is_one_line_naming_it(capsys):
   assert "unknown artifact 'ramps' in --without" in capsys.readouterr().err
   assert cli.run(lambda: eval_cli.main(["single", "--without", "jump"])) == 2
   assert "--without goes with sequence" in capsys.readouterr().err
+  assert cli.run(lambda: eval_cli.main(["target", "--rows", "with_setup"])) == 2
+  assert "--rows goes with sequence, not target" in capsys.readouterr().err
   assert cli.run(lambda: eval_cli.main(["sequence", "--heading-hold-roles", "gait"])) == 2
   assert "--heading-hold-roles goes with sequence and --heading-hold" in capsys.readouterr().err
   assert cli.run(lambda: eval_cli.main(["sequence", "--heading-hold", "0.2", "0.2", "--heading-hold-roles",

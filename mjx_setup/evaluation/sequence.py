@@ -80,6 +80,22 @@ def served(names, with_setup: bool, setup_checkpoints: Optional[dict] = None) ->
   return out
 
 
+def check_rows(rows) -> tuple:
+  """The table's rows to run, in the table's order: some of ROWS, each once."""
+  rows = tuple(r for r in rows if r)
+  for row in rows:
+    if row not in ROWS:
+      raise ValueError(f"unknown row {row!r} in --rows; expected some of {', '.join(ROWS)}")
+  if not rows or len(set(rows)) != len(rows):
+    raise ValueError(f"--rows needs distinct rows, got {','.join(rows) or 'none'}")
+  return tuple(r for r in ROWS if r in rows)
+
+
+def ran(result: dict) -> tuple:
+  """The rows a result holds (a run of --rows may hold one)."""
+  return tuple(r for r in ROWS if r in result)
+
+
 def check_names(names) -> tuple:
   names = tuple(names)
   for name in names:
@@ -226,25 +242,26 @@ def markdown(result: dict) -> str:
   names, runs = result["artifacts"], result["runs"]
   paper = PAPER.get(key_set(names), {})
   engine = ", native MuJoCo C" if result.get("backend") == "c" else ""
-  hold = result[ROWS[0]].get("heading_hold", (0.0, 0.0))
+  rows = ran(result)
+  hold = result[rows[0]].get("heading_hold", (0.0, 0.0))
   if any(hold):
-    steered = ("every policy on the walking gait" if result[ROWS[0]].get("heading_hold_roles") == "gait"
+    steered = ("every policy on the walking gait" if result[rows[0]].get("heading_hold_roles") == "gait"
                else "the walk after a hand-back")
     engine += f", heading hold {actuation.hold_words(hold)} on {steered}: not in the paper"
   lines = [f"| {len(names)} artifacts, {runs} runs (seed {result['seed']}{engine}) | Success % | Distance % "
            "| paper Success % | paper Distance % |", "|---|---|---|---|---|"]
-  for row in ROWS:
+  for row in rows:
     r, (ps, pd) = result[row], paper.get(row, ("-", "-"))
     lines.append(f"| {ROW_NAMES[row]} | {r['success']:.1f} | {r['distance']:.1f} | {ps} | {pd} |")
   pf = paper_failures(names)
   lines += ["", "| failures (ours / paper) | " + " | ".join(names) + " | flat |",
             "|---|" + "---|" * (len(names) + 1)]
-  for row in ROWS:
+  for row in rows:
     f = result[row]["failures"]
     lines.append(f"| {ROW_NAMES[row]} | " + " | ".join(
         f"{f[n]} / {pf[row].get(n, '-')}" for n in names) + f" | {f['flat']} / - |")
   lines += ["", "| served by | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-  for row in ROWS:
+  for row in rows:
     roles = result[row]["roles"]
     lines.append(f"| {ROW_NAMES[row]} | " + " | ".join(
         f"{roles[n]['policies']}; target acted on {roles[n]['target_acted']} of {roles[n]['reached']} reached"
@@ -258,7 +275,7 @@ def plot(result: dict, episodes, grid, path: pathlib.Path) -> pathlib.Path:
   import matplotlib
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
-  names = list(result["artifacts"]) + ["flat"]
+  names, rows = list(result["artifacts"]) + ["flat"], ran(result)
   pf = paper_failures(result["artifacts"])
   fig, (top, bars) = plt.subplots(2, 1, figsize=(11, 6.5), gridspec_kw=dict(height_ratios=[1, 1.4]))
   extent = (grid.x_min, grid.x_max, -grid.width / 2, grid.width / 2)
@@ -271,10 +288,12 @@ def plot(result: dict, episodes, grid, path: pathlib.Path) -> pathlib.Path:
   for x, name in zip(episodes.artifact_starts[shown], kinds):
     top.text(x, grid.width / 2 - 0.4, name, fontsize=8)
   top.set_title(f"run {shown} ({'reached the goal' if episodes.success[shown] else 'failed'}), "
-                "with setup policies: terrain from above and the base's path")
+                f"{ROW_NAMES[rows[-1]].lower()}: terrain from above and the base's path")
   top.set_xlabel("x (m)")
   width = 0.2
   for i, (row, label) in enumerate((("without_setup", "without setup"), ("with_setup", "with setup"))):
+    if row not in rows:
+      continue
     ours = [result[row]["failures"][n] for n in names]
     theirs = [pf[row].get(n, 0) for n in names]
     xs = np.arange(len(names)) + (2 * i - 1.5) * width
