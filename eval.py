@@ -92,8 +92,8 @@ def parse_args(argv=None):
                       "else the first (single: of the Setup Policy row; needs OpenGL: OSMesa/EGL)")
   p.add_argument("--strip", type=pathlib.Path, default=None,
                  help="also write a picture sequence (PNG, 8 frames side by side) of that episode; "
-                      "sequence: of the With Setup row's first run that reached the goal (else "
-                      "the farthest of its first 8): the start, the middle of each artifact it "
+                      "sequence: of the With Setup row's (with --rows without_setup, that row's) "
+                      "first run that reached the goal (else the farthest of its first 8): the start, the middle of each artifact it "
                       "reached and its end, the camera following the robot")
   p.add_argument("--record", action="store_true",
                  help="also store the results in the checkpoint's manifest.json (key 'evaluation', "
