@@ -78,6 +78,12 @@ def parse_args(argv=None):
                  help="sequence: comma-separated rows of the table to run (without_setup, "
                       "with_setup; default both); one row halves the time, e.g. to re-measure the "
                       "with-setup row after a new setup policy")
+  p.add_argument("--start-spread", type=float, nargs=2, default=None, metavar=("Y", "YAW"),
+                 help="sequence: the start's side offset and heading, uniform within +-Y m and "
+                      "+-YAW rad (default 0.6 0.3, the paper's single-artifact spread; the paper "
+                      "gives none for its sequences). The robot state has no heading, so a start "
+                      "heading stays with the run: 0 0 measures how much of the drift off the "
+                      "field it causes (not the paper's protocol)")
   p.add_argument("--horizon", type=int, default=None,
                  help="policy steps per episode (default: the run's episode_length; 1200 for "
                       "No Setup Policy; sequence: the course at 0.5 m/s)")
@@ -181,6 +187,11 @@ def main(argv=None):
     raise ValueError(f"--without goes with sequence, not {args.kind}")
   if args.rows is not None and args.kind != "sequence":
     raise ValueError(f"--rows goes with sequence, not {args.kind}")
+  if args.start_spread is not None:
+    if args.kind != "sequence":
+      raise ValueError(f"--start-spread goes with sequence, not {args.kind}")
+    if not all(v >= 0.0 for v in args.start_spread):
+      raise ValueError(f"--start-spread must be >= 0 (m, rad), got {' '.join(map(str, args.start_spread))}")
   if args.c_solver is not None and args.backend != "c":
     raise ValueError(f"--c-solver goes with --backend c, not --backend {args.backend}")
   args.c_solver = args.c_solver or "converged"
@@ -389,7 +400,8 @@ def sequence_eval(args):
   for row in rows:
     setup, env, serving = sequence.load(names, row == "with_setup", args.heading_hold,
                                         walk_checkpoint=args.walk_checkpoint,
-                                        heading_hold_roles=args.heading_hold_roles or "walk")
+                                        heading_hold_roles=args.heading_hold_roles or "walk",
+                                        start_spread=args.start_spread)
     setup = setup._replace(sampled=sampled)
     horizon = args.horizon or sequence.horizon_for(env)
     rollout = system_rollout.make_rollout(env, setup.apply_fn, setup.distribution, args.episodes, horizon,
@@ -430,13 +442,16 @@ def sequence_eval(args):
     if row == "with_setup" or shown is None:
       shown, grid = episodes, env.grid
   result.update(seconds=seconds, sampled_roles=[system.SAMPLED_NAMES[r] for r in sampled],
-                start=f"{sequence.START_BEFORE} m before the first artifact", engine=engine(),
+                start=(f"{sequence.START_BEFORE} m before the first artifact, side +-"
+                       f"{env.config.start_y:g} m, heading +-{env.config.start_yaw:g} rad"),
+                engine=engine(),
                 **backend(args))
   held = ("_heading_hold" + ("_gait" if args.heading_hold_roles == "gait" else "")
           + lateral_suffix(args.heading_hold_lateral) if any(args.heading_hold or ()) else "")
   # A one-row run is named by its row, so it never stands in for a two-row table.
+  spread = ("_start{:g}_{:g}".format(*args.start_spread) if args.start_spread is not None else "")
   written = sequence.write(args.out or pathlib.Path("runs") / "eval", result, shown, grid,
-                           held + ("_native_c" if args.backend == "c" else "")
+                           held + spread + ("_native_c" if args.backend == "c" else "")
                            + (f"_{rows[0]}" if len(rows) == 1 else ""))
   print(written["md"].read_text(), end="")
   print(f"wrote {', '.join(str(p) for p in written.values())}")

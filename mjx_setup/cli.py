@@ -24,4 +24,9 @@ def run(main: Callable[[], int]) -> int:
   except (ValueError, FileNotFoundError, FileExistsError) as e:  # CheckpointError is a ValueError
     print(f"error: {e}", file=sys.stderr)
     return 2
+  except KeyboardInterrupt:
+    # Checkpoint writes are atomic, so a run stopped here keeps its last complete checkpoint.
+    print("interrupted: a training run keeps its last checkpoint (--resume continues it)",
+          file=sys.stderr)
+    return 130
 

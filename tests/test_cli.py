@@ -47,3 +47,13 @@ def test_cli_bad_input_is_one_line_not_a_traceback(args, message):
   done = subprocess.run([sys.executable, *args], cwd=root, capture_output=True, text=True)
   assert done.returncode == 2
   assert message in done.stderr and "Traceback" not in done.stderr
+
+
+def test_an_interrupted_command_ends_in_one_line(capsys):
+  from mjx_setup import cli
+
+  def interrupted():
+    raise KeyboardInterrupt
+  assert cli.run(interrupted) == 130
+  err = capsys.readouterr().err
+  assert err.startswith("interrupted:") and err.count("\n") == 1

@@ -120,6 +120,17 @@ def test_a_heading_hold_on_every_gait_role_is_set_and_labelled(with_setup_row):
           in sequence.markdown(result).splitlines()[0])
 
 
+def test_a_start_spread_replaces_the_papers_and_is_labelled(with_setup_row):
+  _, env, serving, (episodes, switches) = with_setup_row[:4]
+  assert (env.config.start_y, env.config.start_yaw) == (0.6, 0.3)   # the paper's, unless asked
+  _, straight, _ = sequence.load(artifacts.NAMES, with_setup=False, start_spread=(0.0, 0.1))
+  assert (straight.config.start_y, straight.config.start_yaw) == (0.0, 0.1)
+  result = {"artifacts": list(artifacts.NAMES), "runs": EPISODES, "seed": 5,
+            "with_setup": sequence.summarise(episodes, switches, serving, env.grid),
+            "start": "3.0 m before the first artifact, side +-0 m, heading +-0.1 rad"}
+  assert sequence.markdown(result).splitlines()[-1] == f"Start: {result['start']}."
+
+
 def test_a_one_row_table_names_only_that_row(with_setup_row, tmp_path):
   _, env, serving, (episodes, switches) = with_setup_row[:4]
   result = {"artifacts": list(artifacts.NAMES), "runs": EPISODES, "seed": 5,
@@ -173,5 +184,9 @@ def test_bad_sequence_input_is_one_line_naming_it(capsys):
   assert "--heading-hold-roles gait is built for --backend mjx" in capsys.readouterr().err
   assert cli.run(lambda: eval_cli.main(["sequence", "--episodes", "0"])) == 2
   assert "--episodes must be >= 1, got 0" in capsys.readouterr().err
+  assert cli.run(lambda: eval_cli.main(["sequence", "--start-spread", "0.6", "-0.1"])) == 2
+  assert "--start-spread must be >= 0 (m, rad), got 0.6 -0.1" in capsys.readouterr().err
+  assert cli.run(lambda: eval_cli.main(["single", "--start-spread", "0", "0"])) == 2
+  assert "--start-spread goes with sequence, not single" in capsys.readouterr().err
   with pytest.raises(ValueError, match="unknown artifact 'ramps' in config.sequence_artifacts"):
     sequence.env_lib.make(terrain="sequence", sequence_artifacts=("jump", "ramps"))

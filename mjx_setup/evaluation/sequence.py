@@ -107,11 +107,12 @@ def check_names(names) -> tuple:
 
 
 def load(names, with_setup: bool, heading_hold=None, setup_checkpoints: Optional[dict] = None,
-         walk_checkpoint=None, heading_hold_roles: str = "walk"):
+         walk_checkpoint=None, heading_hold_roles: str = "walk", start_spread=None):
   """(system.Setup, env, {artifact: Served}) of one row: the walk, then per artifact its setup
   and target (module docstring), stacked in one Policies pytree with a role table. The heading
   hold's (stance, swing) gains steer the walk once a target has handed back, or with
-  `heading_hold_roles` "gait" every policy on the walking gait throughout (actuation.py)."""
+  `heading_hold_roles` "gait" every policy on the walking gait throughout (actuation.py).
+  `start_spread` (y m, yaw rad) replaces the paper's single-artifact start spread."""
   names = check_names(names)
   serving = served(names, with_setup, setup_checkpoints)
   setup_cfgs = {n: ml_collections.ConfigDict(checkpoints.read_manifest(s.setup)["config"])
@@ -151,6 +152,8 @@ def load(names, with_setup: bool, heading_hold=None, setup_checkpoints: Optional
   if "target_reward" in env_cfg:
     del env_cfg["target_reward"]
   env_cfg.start_x = (START_BEFORE, START_BEFORE)
+  if start_spread is not None:
+    env_cfg.start_y, env_cfg.start_yaw = map(float, start_spread)
   env = env_lib.BipedEnv(env_cfg)
   nets = setup_lib.make_networks(env, walk_cfg, motion_cfg)
   pad = functools.partial(setup_lib.frozen_outputs, gait)
@@ -266,6 +269,8 @@ def markdown(result: dict) -> str:
     lines.append(f"| {ROW_NAMES[row]} | " + " | ".join(
         f"{roles[n]['policies']}; target acted on {roles[n]['target_acted']} of {roles[n]['reached']} reached"
         for n in names) + " |")
+  if "start" in result:
+    lines += ["", f"Start: {result['start']}."]
   return "\n".join(lines) + "\n"
 
 
