@@ -171,8 +171,10 @@ def test_a_walking_targets_setup_run_is_the_jumps_with_a_budget():
         name, f"assets/policies/target_{name}/latest")
     assert cfg.pop("success_criterion") == 0.8   # no single-artifact figure in the paper
     assert cfg == jump, name
-  # The shipped gaps setup ran on this default (`train.py setup --terrain gaps` repeats it).
-  assert shipped_setup_config("gaps") == json.loads(setup_config.run_config("gaps").to_json())
+  # The shipped gaps and hurdles setups ran on this default (`train.py setup --terrain gaps`
+  # repeats it).
+  for name in ("gaps", "hurdles"):
+    assert shipped_setup_config(name) == json.loads(setup_config.run_config(name).to_json()), name
 
 
 def test_each_reward_variant_is_the_papers_formula():
