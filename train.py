@@ -51,6 +51,11 @@ def parse_args(argv=None):
                       "would pass it, setup before an iteration that would (default: the config's "
                       "wall_clock_budget_s, 14400 for a walking target, 7200 for its setup, "
                       "else 0: no limit)")
+  p.add_argument("--host-devices", type=int, default=1, metavar="N",
+                 help="walk, target: split the CPU into N JAX devices, over which Brax's PPO splits "
+                      "its envs and batch (--num-envs and the batch size must be multiples of N). "
+                      "Whether it pays depends on the host and the run (README, Training): time "
+                      "a short run both ways (default 1)")
   p.add_argument("--no-depth", action="store_true",
                  help="do not render the depth image (the networks then see a blank image)")
   p.add_argument("--assist", type=float, default=None,
@@ -164,6 +169,10 @@ def setup_config(args):
 def main(argv=None):
   args = parse_args(argv)
   from mjx_setup import cli  # heavy imports after --help
+  if args.host_devices != 1:
+    if args.kind == "setup":
+      raise ValueError("--host-devices applies to walk and target (the setup loop runs on one device)")
+    cli.use_host_devices(args.host_devices)   # before anything starts JAX's backend
   from mjx_setup.training import config as training_config
   from mjx_setup.training import ppo as training_ppo
   cli.use_compilation_cache()

@@ -18,6 +18,20 @@ def use_compilation_cache() -> str:
   return cache
 
 
+def use_host_devices(count: int) -> None:
+  """Splits the CPU into `count` JAX devices, before JAX starts its backend; Brax's PPO then pmaps
+  its envs and batch over them. Whether that pays depends on the host and the run (1.5x in one
+  host's bench, nothing in a training run; docs/simulation.md "Benchmarks"): measure it."""
+  import os
+  import jax
+  cores = os.cpu_count() or 1
+  if not 1 <= count <= cores:
+    raise ValueError(f"--host-devices must be in [1, {cores}] (this machine's CPU cores), got {count}")
+  jax.config.update("jax_num_cpu_devices", count)
+  if jax.device_count() != count:   # the backend had started before: the setting came too late
+    raise RuntimeError(f"JAX has {jax.device_count()} devices, not the {count} asked for")
+
+
 def run(main: Callable[[], int]) -> int:
   try:
     return main()

@@ -1,5 +1,6 @@
 """Bad input to every command line (train.py, eval.py, the export and replay modules) is one line
-naming the bad value, exit status 2, never a traceback. Each case is its own subprocess."""
+naming the bad value, exit status 2, never a traceback. Each case is its own subprocess, as is
+the check that --host-devices' split of the CPU gives devices a pmap runs on."""
 import os
 import subprocess
 import sys
@@ -41,6 +42,13 @@ import pytest
     (["train.py", "target", "--terrain", "jump", "--init-from", "no/such/ckpt", "--run-dir", "/tmp/none"],
      "no checkpoint at no/such/ckpt"),
     (["train.py", "setup", "--terrain", "jump", "--init-from", "x"], "--init-from applies to walk and target"),
+    (["train.py", "walk", "--host-devices", "0"], "--host-devices must be in [1, "),
+    (["train.py", "setup", "--terrain", "jump", "--host-devices", "2"],
+     "--host-devices applies to walk and target"),
+    pytest.param(["train.py", "target", "--terrain", "gaps", "--host-devices", "2", "--num-envs", "255",
+                  "--run-dir", "/tmp/mjx_setup_no_such_run"],
+                 "ppo.num_envs=255 is not a multiple of the 2 JAX devices",
+                 marks=pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs 2 CPU cores")),
 ])
 def test_cli_bad_input_is_one_line_not_a_traceback(args, message):
   root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -57,3 +65,12 @@ def test_an_interrupted_command_ends_in_one_line(capsys):
   assert cli.run(interrupted) == 130
   err = capsys.readouterr().err
   assert err.startswith("interrupted:") and err.count("\n") == 1
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs 2 CPU cores")
+def test_host_devices_split_the_cpu_into_devices_that_pmap_runs_on():
+  code = ("from mjx_setup import cli; cli.use_host_devices(2); import jax, jax.numpy as jnp; "
+          "print(jax.device_count(), jax.pmap(lambda x: x.sum())(jnp.arange(6.0).reshape(2, 3)).tolist())")
+  done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+  assert done.returncode == 0, done.stderr[-2000:]
+  assert done.stdout.split("\n")[-2] == "2 [3.0, 12.0]"

@@ -98,6 +98,16 @@ def ppo_kwargs(cfg: ml_collections.ConfigDict) -> dict:
       training_metrics_steps=int(p.training_metrics_steps))
 
 
+def check_device_split(p: ml_collections.ConfigDict) -> int:
+  """JAX's device count, which Brax's PPO splits the envs and each batch over: both must divide."""
+  devices = jax.device_count()
+  for key in ("num_envs", "batch_size"):
+    if int(p[key]) % devices:
+      raise ValueError(f"ppo.{key}={p[key]} is not a multiple of the {devices} JAX devices "
+                       "(--host-devices) it is split over")
+  return devices
+
+
 def with_action_std(policy_params, std: float, trailing_outputs: int = 0):
   """Policy params whose tanh-Gaussian scale is `std` in every state (pre-tanh).
 
@@ -174,6 +184,7 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
     raise ValueError("reset_action_std applies to a resumed run (--resume)")
   out = pathlib.Path(out)
   latest = check_run_dir(out, resume)
+  devices = check_device_split(cfg.ppo)
   start_step, start_wall, restore = 0, 0.0, None
   if resume:
     manifest = checkpoints.read_manifest(latest)
@@ -207,8 +218,8 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
     initialised_from = dict(checkpoint=str(cfg.init_checkpoint), env_steps=source.get("env_steps"),
                             git_revision=source.get("git_revision"))
   budget = wall_clock_budget(cfg, latest, resume, start_wall)
-  last = dict(save=time.time(), step=0, metrics={}, metrics_step=None, training_metrics={}, params=None,
-              eval_wall=None,
+  last = dict(save=time.time(), step=0, training_step=-1, metrics={}, metrics_step=None,
+              training_metrics={}, params=None, eval_wall=None,
               time_to_criterion=(manifest.get("time_to_criterion") if resume else None),
               best=(checkpoints.read_manifest(best)["metrics"].get("eval/episode_success", -1.0)
                     if resume and best.exists() else -1.0))
@@ -221,7 +232,7 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
         # before its env_steps (this says which); `best`'s are its own.
         metrics_env_steps=last["metrics_step"],
         training_metrics=last["training_metrics"], time_to_criterion=last["time_to_criterion"],
-        initialised_from=initialised_from, git_revision=revision))
+        initialised_from=initialised_from, git_revision=revision, jax_devices=devices))
     if where == latest:
       last["save"] = time.time()
 
@@ -233,6 +244,12 @@ def train(cfg: ml_collections.ConfigDict, out: pathlib.Path, resume: bool = Fals
   def progress_fn(step, metrics):
     scalars = {k: float(v) for k, v in metrics.items() if jax.numpy.ndim(v) == 0}
     is_eval = any(k.startswith("eval/") for k in scalars)
+    if not is_eval:
+      # On several devices Brax's training-metrics callback runs once per device, the later ones
+      # at the same step with a steps/s over no time: the first one's row is kept.
+      if int(step) <= last["training_step"]:
+        return
+      last["training_step"] = int(step)
     last["metrics" if is_eval else "training_metrics"] = scalars
     if is_eval:
       last["metrics_step"] = start_step + int(step)
