@@ -84,6 +84,11 @@ def parse_args(argv=None):
                       "gives none for its sequences). The robot state has no heading, so a start "
                       "heading stays with the run: 0 0 measures how much of the drift off the "
                       "field it causes (not the paper's protocol)")
+  p.add_argument("--field-width", type=float, default=None, metavar="M",
+                 help="sequence: the field's width in m, a multiple of 0.05 (default 5, as the "
+                      "single-artifact fields; the paper gives none). A run that walks off the "
+                      "field's side falls: a wider field measures what the drift off it costs "
+                      "(not the paper's protocol)")
   p.add_argument("--horizon", type=int, default=None,
                  help="policy steps per episode (default: the run's episode_length; 1200 for "
                       "No Setup Policy; sequence: the course at 0.5 m/s)")
@@ -192,6 +197,14 @@ def main(argv=None):
       raise ValueError(f"--start-spread goes with sequence, not {args.kind}")
     if not all(v >= 0.0 for v in args.start_spread):
       raise ValueError(f"--start-spread must be >= 0 (m, rad), got {' '.join(map(str, args.start_spread))}")
+  if args.field_width is not None:
+    if args.kind != "sequence":
+      raise ValueError(f"--field-width goes with sequence, not {args.kind}")
+    from mjx_setup.sim import terrain as terrain_lib
+    cell = terrain_lib.SEQUENCE_GRID.cell
+    if not args.field_width > 0 or abs(args.field_width / cell - round(args.field_width / cell)) > 1e-6:
+      raise ValueError(f"--field-width must be a positive multiple of the heightfield's {cell:g} m "
+                       f"cells, got {args.field_width:g}")
   if args.c_solver is not None and args.backend != "c":
     raise ValueError(f"--c-solver goes with --backend c, not --backend {args.backend}")
   args.c_solver = args.c_solver or "converged"
@@ -401,7 +414,7 @@ def sequence_eval(args):
     setup, env, serving = sequence.load(names, row == "with_setup", args.heading_hold,
                                         walk_checkpoint=args.walk_checkpoint,
                                         heading_hold_roles=args.heading_hold_roles or "walk",
-                                        start_spread=args.start_spread)
+                                        start_spread=args.start_spread, field_width=args.field_width)
     setup = setup._replace(sampled=sampled)
     horizon = args.horizon or sequence.horizon_for(env)
     rollout = system_rollout.make_rollout(env, setup.apply_fn, setup.distribution, args.episodes, horizon,
@@ -444,12 +457,12 @@ def sequence_eval(args):
   result.update(seconds=seconds, sampled_roles=[system.SAMPLED_NAMES[r] for r in sampled],
                 start=(f"{sequence.START_BEFORE} m before the first artifact, side +-"
                        f"{env.config.start_y:g} m, heading +-{env.config.start_yaw:g} rad"),
-                engine=engine(),
-                **backend(args))
+                field_width=grid.width, engine=engine(), **backend(args))
   held = ("_heading_hold" + ("_gait" if args.heading_hold_roles == "gait" else "")
           + lateral_suffix(args.heading_hold_lateral) if any(args.heading_hold or ()) else "")
   # A one-row run is named by its row, so it never stands in for a two-row table.
   spread = ("_start{:g}_{:g}".format(*args.start_spread) if args.start_spread is not None else "")
+  spread += f"_field{args.field_width:g}" if args.field_width is not None else ""
   written = sequence.write(args.out or pathlib.Path("runs") / "eval", result, shown, grid,
                            held + spread + ("_native_c" if args.backend == "c" else "")
                            + (f"_{rows[0]}" if len(rows) == 1 else ""))

@@ -131,6 +131,21 @@ def test_a_start_spread_replaces_the_papers_and_is_labelled(with_setup_row):
   assert sequence.markdown(result).splitlines()[-1] == f"Start: {result['start']}."
 
 
+def test_a_wider_field_reaches_the_model_and_is_labelled(with_setup_row):
+  _, env, serving, (episodes, switches) = with_setup_row[:4]
+  assert env.grid.width == 5.0 and env.grid == T.SEQUENCE_GRID   # unless asked
+  _, wide, _ = sequence.load(artifacts.NAMES, with_setup=False, field_width=12.0)
+  assert wide.grid.width == 12.0 and wide.grid.length == env.grid.length
+  hfield = wide.mj_model.hfield_size[0]
+  assert (wide.mj_model.hfield_nrow[0], hfield[1]) == (241, 6.0)   # the MuJoCo field, +-6 m
+  terrain = T.make_sequence(jax.random.PRNGKey(0), 1.0, wide.grid)
+  assert terrain.heights.shape == (241, env.grid.ncol)
+  result = {"artifacts": list(artifacts.NAMES), "runs": EPISODES, "seed": 5, "field_width": 12.0,
+            "with_setup": sequence.summarise(episodes, switches, serving, env.grid), "start": "x"}
+  assert sequence.markdown(result).splitlines()[-2:] == [
+      "Start: x.", "Field: 12 m wide (the paper gives no width)."]
+
+
 def test_a_one_row_table_names_only_that_row(with_setup_row, tmp_path):
   _, env, serving, (episodes, switches) = with_setup_row[:4]
   result = {"artifacts": list(artifacts.NAMES), "runs": EPISODES, "seed": 5,
@@ -173,6 +188,12 @@ def test_bad_sequence_input_is_one_line_naming_it(capsys):
     sequence.check_names(["jump", "jump"])
   assert cli.run(lambda: eval_cli.main(["sequence", "--without", "ramps"])) == 2
   assert "unknown artifact 'ramps' in --without" in capsys.readouterr().err
+  for width in ("0", "12.03"):
+    assert cli.run(lambda: eval_cli.main(["sequence", "--field-width", width])) == 2
+    assert f"--field-width must be a positive multiple of the heightfield's 0.05 m cells, got {width}" in (
+        capsys.readouterr().err)
+  assert cli.run(lambda: eval_cli.main(["single", "--terrain", "jump", "--field-width", "12"])) == 2
+  assert "--field-width goes with sequence, not single" in capsys.readouterr().err
   assert cli.run(lambda: eval_cli.main(["single", "--without", "jump"])) == 2
   assert "--without goes with sequence" in capsys.readouterr().err
   assert cli.run(lambda: eval_cli.main(["target", "--rows", "with_setup"])) == 2

@@ -107,12 +107,14 @@ def check_names(names) -> tuple:
 
 
 def load(names, with_setup: bool, heading_hold=None, setup_checkpoints: Optional[dict] = None,
-         walk_checkpoint=None, heading_hold_roles: str = "walk", start_spread=None):
+         walk_checkpoint=None, heading_hold_roles: str = "walk", start_spread=None,
+         field_width: Optional[float] = None):
   """(system.Setup, env, {artifact: Served}) of one row: the walk, then per artifact its setup
   and target (module docstring), stacked in one Policies pytree with a role table. The heading
   hold's (stance, swing) gains steer the walk once a target has handed back, or with
   `heading_hold_roles` "gait" every policy on the walking gait throughout (actuation.py).
-  `start_spread` (y m, yaw rad) replaces the paper's single-artifact start spread."""
+  `start_spread` (y m, yaw rad) replaces the paper's single-artifact start spread, `field_width`
+  (m) the field's 5 m width (the paper gives none)."""
   names = check_names(names)
   serving = served(names, with_setup, setup_checkpoints)
   setup_cfgs = {n: ml_collections.ConfigDict(checkpoints.read_manifest(s.setup)["config"])
@@ -154,6 +156,8 @@ def load(names, with_setup: bool, heading_hold=None, setup_checkpoints: Optional
   env_cfg.start_x = (START_BEFORE, START_BEFORE)
   if start_spread is not None:
     env_cfg.start_y, env_cfg.start_yaw = map(float, start_spread)
+  if field_width is not None:
+    env_cfg.field_width = float(field_width)
   env = env_lib.BipedEnv(env_cfg)
   nets = setup_lib.make_networks(env, walk_cfg, motion_cfg)
   pad = functools.partial(setup_lib.frozen_outputs, gait)
@@ -271,6 +275,8 @@ def markdown(result: dict) -> str:
         for n in names) + " |")
   if "start" in result:
     lines += ["", f"Start: {result['start']}."]
+  if "field_width" in result:
+    lines += [f"Field: {result['field_width']:g} m wide (the paper gives no width)."]
   return "\n".join(lines) + "\n"
 
 

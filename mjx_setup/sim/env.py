@@ -87,7 +87,8 @@ class BipedEnv(Env):
   def __init__(self, config: Optional[ml_collections.ConfigDict] = None):
     self.config = config = config if config is not None else env_config_lib.default_config()
     env_config_lib.check(config)
-    self.grid = terrain_lib.grid_for(config.terrain)
+    # field_width (m), set by the sequence evaluation only: the paper gives no field width.
+    self.grid = terrain_lib.grid_for(config.terrain, config.get("field_width", 0.0))
     self.mj_model = robot.load_model(self.grid)
     self.mj_model.opt.timestep = PHYSICS_DT
     self.idx = robot.indices(self.mj_model)

@@ -96,10 +96,11 @@ WALK_DISTANCE = 10.0
 WALK_GRID = GridSpec(length=22.0, width=12.0)
 
 
-def grid_for(terrain: str) -> GridSpec:
-  if terrain == SEQUENCE:
-    return SEQUENCE_GRID
-  return WALK_GRID if terrain == TERRAIN_NAMES[FLAT] else SINGLE_GRID
+def grid_for(terrain: str, width: float = 0.0) -> GridSpec:
+  """The terrain's field; `width` > 0 (m) replaces its width (the paper gives none)."""
+  grid = SEQUENCE_GRID if terrain == SEQUENCE else (WALK_GRID if terrain == TERRAIN_NAMES[FLAT]
+                                                    else SINGLE_GRID)
+  return dataclasses.replace(grid, width=float(width)) if width else grid
 
 
 @struct.dataclass
