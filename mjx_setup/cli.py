@@ -20,8 +20,8 @@ def use_compilation_cache() -> str:
 
 def use_host_devices(count: int) -> None:
   """Splits the CPU into `count` JAX devices, before JAX starts its backend; Brax's PPO then pmaps
-  its envs and batch over them. Whether that pays depends on the host and the run (1.5x in one
-  host's bench, nothing in a training run; docs/simulation.md "Benchmarks"): measure it."""
+  its envs and batch over them. Whether that pays depends on the host and the run (1.71x in one
+  host's bench, 0.97-1.10x in training runs there; docs/simulation.md "Benchmarks"): measure it."""
   import os
   import jax
   cores = os.cpu_count() or 1
