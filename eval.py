@@ -461,10 +461,10 @@ def sequence_eval(args):
   held = ("_heading_hold" + ("_gait" if args.heading_hold_roles == "gait" else "")
           + lateral_suffix(args.heading_hold_lateral) if any(args.heading_hold or ()) else "")
   # A one-row run is named by its row, so it never stands in for a two-row table.
-  spread = ("_start{:g}_{:g}".format(*args.start_spread) if args.start_spread is not None else "")
-  spread += f"_field{args.field_width:g}" if args.field_width is not None else ""
+  course = ("_start{:g}_{:g}".format(*args.start_spread) if args.start_spread is not None else "")
+  course += f"_field{args.field_width:g}" if args.field_width is not None else ""
   written = sequence.write(args.out or pathlib.Path("runs") / "eval", result, shown, grid,
-                           held + spread + ("_native_c" if args.backend == "c" else "")
+                           held + course + ("_native_c" if args.backend == "c" else "")
                            + (f"_{rows[0]}" if len(rows) == 1 else ""))
   print(written["md"].read_text(), end="")
   print(f"wrote {', '.join(str(p) for p in written.values())}")
