@@ -3,8 +3,8 @@ MuJoCo C, for each setting side by side in one run (a benchmark, not a test).
 
 Each setting runs in its own process (JAX fixes its CPU device count when it starts) and times
 brax...ppo.train on the run config (its training env: vmap, batched depth, guided curriculum,
-auto-reset) after compilation, every epoch after the first, evaluations off (one epoch alone varied
-by 10% between runs), three times: as configured, with depth off, and with one update pass per
+auto-reset) by Brax's own per-epoch clock (`training/sps`), every epoch after the first two (Brax
+compiles its training epoch at both), evaluations off, three times: as configured, with depth off, and with one update pass per
 batch instead of `num_updates_per_batch`. From the differences: the share of PPO's time spent on
 the depth images, on the update passes (the gradient steps over the batch), and the rest (physics,
 the env's own work and the rollout's policy). The env stepped alone with random actions, as this
@@ -19,8 +19,11 @@ host devices; Brax's PPO pmaps its envs and gradient over them, one device per c
 worktree) on one device, the rest this checkout's: a before/after of a change in one run.
 The last stdout line is a JSON object with every setting and the speed-up of each over the first.
 
+With `--rounds R` the settings take turns R times (separate processes each time) and each reports
+its median rate: this machine's rate drifts by 10-25% between processes.
+
   python bench/ppo_throughput.py [--kind walk|target] [--terrain jump] [--devices 1 2] [--epochs 4]
-                                 [--before REV]
+                                 [--before REV] [--rounds 1]
 """
 from __future__ import annotations
 
@@ -28,10 +31,14 @@ import argparse
 import json
 import os
 import pathlib
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
+
+# Epochs at the start of a run that include compiling Brax's training epoch (ppo_rate says why).
+COMPILING_EPOCHS = 2
 
 
 def parse_args(argv=None):
@@ -41,11 +48,16 @@ def parse_args(argv=None):
   p.add_argument("--devices", type=int, nargs="+", default=[1, 2],
                  help="CPU device counts to compare, the first is the baseline")
   p.add_argument("--epochs", type=int, default=4,
-                 help="PPO epochs per setting; all but the first (which compiles) are timed (>= 2)")
+                 help=f"PPO epochs per setting; all but the first {COMPILING_EPOCHS} (which compile) "
+                      f"are timed (>= {COMPILING_EPOCHS + 1})")
   p.add_argument("--timeout", type=int, default=1800, help="seconds a setting may take")
   p.add_argument("--before", default=None, metavar="REV",
                  help="first time git revision REV's code on one device (a before/after in one run)")
+  p.add_argument("--rounds", type=int, default=1,
+                 help="measure the settings this many times, taking turns (the rate reported is "
+                      "the median; the depth and update shares come from the first round)")
   p.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)   # internal: one setting
+  p.add_argument("--full-only", action="store_true", help=argparse.SUPPRESS)   # internal: no shares
   return p.parse_args(argv)
 
 
@@ -67,25 +79,33 @@ def worker(args) -> dict:
   base = run_config(args)
 
   def ppo_rate(overrides: dict) -> float:
+    """Env steps/s of the epochs after the first two, by Brax's own per-epoch clock."""
     cfg = base.copy_and_resolve_references()
     training_config.merge_config(cfg, overrides)
-    stamps = []
+    epoch_rates = []
 
-    def on_progress(step, metrics):   # epoch ends only, not the training-episode metric logs
-      if not any(k.startswith("episode/") for k in metrics):
-        stamps.append((step, time.perf_counter()))
+    def on_progress(step, metrics):   # epoch ends carry Brax's training/sps; metric logs do not
+      if "training/sps" in metrics:
+        epoch_rates.append(float(metrics["training/sps"]))
 
     per_epoch = training_ppo.env_steps_per_update(cfg.ppo)
     ppo.train(environment=env_lib.BipedEnv(cfg.env), num_timesteps=args.epochs * per_epoch,
               num_evals=args.epochs + 1, run_evals=False, seed=0, progress_fn=on_progress,
               **training_ppo.ppo_kwargs(cfg))
-    (s1, t1), (s2, t2) = stamps[1], stamps[-1]   # stamps[0]: before training; [1]: compiled
-    return (s2 - s1) / (t2 - t1)
+    # Brax's training epoch compiles at its first call and again at its second (the same shapes
+    # and shardings; its host callback keeps it out of the persistent cache): ~30 s each here,
+    # so those two epochs time the compiler, not the loop.
+    timed = epoch_rates[COMPILING_EPOCHS:]
+    return len(timed) / sum(1.0 / r for r in timed)   # the rate over the timed epochs' wall time
 
   updates = int(base.ppo.num_updates_per_batch)
   if updates < 2:
     raise SystemExit("error: the run config has one update pass per batch; the bench removes all but one")
   full = ppo_rate({})
+  common = {"devices": jax.local_device_count(), "num_envs": int(base.ppo.num_envs),
+            "substeps": int(base.env.substeps), "ppo_env_steps_per_s": round(full, 1)}
+  if args.full_only:
+    return common
   no_depth = ppo_rate({"env": {"depth": "off"}})
   one_update = ppo_rate({"ppo": {"num_updates_per_batch": 1}})
   # Seconds per env step: all of PPO; less the depth images; less all update passes but one (the
@@ -93,9 +113,7 @@ def worker(args) -> dict:
   t, t_no_depth, t_one = 1 / full, 1 / no_depth, 1 / one_update
   update = (t - t_one) * updates / (updates - 1)
   depth = t - t_no_depth
-  return {"devices": jax.local_device_count(), "num_envs": int(base.ppo.num_envs),
-          "substeps": int(base.env.substeps), "ppo_env_steps_per_s": round(full, 1),
-          "ppo_env_steps_per_s_depth_off": round(no_depth, 1),
+  return {**common, "ppo_env_steps_per_s_depth_off": round(no_depth, 1),
           "ppo_env_steps_per_s_one_update": round(one_update, 1),
           "share": {"depth": round(depth / t, 3), "update": round(update / t, 3),
                     "physics_env_and_rollout": round((t - depth - update) / t, 3)}}
@@ -142,7 +160,7 @@ def checkout(repo: pathlib.Path, revision: str, where: pathlib.Path) -> pathlib.
   return where
 
 
-def run_setting(args, code: pathlib.Path, devices: int, name: str):
+def run_setting(args, code: pathlib.Path, devices: int, name: str, full_only: bool = False):
   """One setting's worker (a fresh process on `devices` host devices, importing mjx_setup from the
   checkout `code`); its result, or None if it ran past --timeout."""
   env = {**os.environ, "PYTHONPATH": f"{code}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
@@ -153,6 +171,8 @@ def run_setting(args, code: pathlib.Path, devices: int, name: str):
          "--kind", args.kind, "--epochs", str(args.epochs)]
   if args.terrain:
     cmd += ["--terrain", args.terrain]
+  if full_only:
+    cmd += ["--full-only"]
   try:
     out = subprocess.run(cmd, env=env, cwd=code, capture_output=True, text=True, timeout=args.timeout)
   except subprocess.TimeoutExpired:
@@ -165,8 +185,9 @@ def run_setting(args, code: pathlib.Path, devices: int, name: str):
 
 def main(argv=None):
   args = parse_args(argv)
-  if args.epochs < 2:
-    raise SystemExit("error: --epochs must be >= 2 (the first one compiles)")
+  if args.epochs <= COMPILING_EPOCHS:
+    raise SystemExit(f"error: --epochs must be >= {COMPILING_EPOCHS + 1} (the first "
+                     f"{COMPILING_EPOCHS} compile), got {args.epochs}")
   if args.worker is not None:
     print(json.dumps(worker(args)))
     return
@@ -175,23 +196,34 @@ def main(argv=None):
   here = pathlib.Path(__file__).resolve().parents[1]
   runs = [(args.before, 1)] if args.before else []
   runs += [(None, n) for n in args.devices]
-  settings = []
+  settings = [None] * len(runs)
   with tempfile.TemporaryDirectory() as tmp:
-    for revision, n in runs:
-      code = here if revision is None else checkout(here, revision, pathlib.Path(tmp) / "before")
-      name = f"{n} device(s)" + (f" at {revision}" if revision else "")
-      result = run_setting(args, code, n, name)
-      if result is None:
-        settings.append({"devices": n, "revision": revision, "ppo_env_steps_per_s": None,
-                         "timed_out_s": args.timeout})
-        continue
-      result["revision"] = revision or "working tree"
-      result["ppo_physics_over_c"] = round(result["ppo_env_steps_per_s"] * result["substeps"] / c_rate, 3)
-      settings.append(result)
-      print(f"{name}: PPO {result['ppo_env_steps_per_s']:,.0f} env steps/s (depth off "
-            f"{result['ppo_env_steps_per_s_depth_off']:,.0f}, one update pass "
-            f"{result['ppo_env_steps_per_s_one_update']:,.0f}) | shares {result['share']} | "
-            f"PPO physics / C {result['ppo_physics_over_c']:.3f}", flush=True)
+    before = checkout(here, args.before, pathlib.Path(tmp) / "before") if args.before else None
+    # Round-robin: this machine's rate drifts by 10-25% between processes over minutes, so taking
+    # turns spreads the drift over the settings instead of handing it to one.
+    for round_ in range(args.rounds):
+      for i, (revision, n) in enumerate(runs):
+        code = here if revision is None else before
+        name = f"{n} device(s)" + (f" at {revision}" if revision else "") + f", round {round_ + 1}"
+        result = run_setting(args, code, n, name, full_only=round_ > 0)
+        rate = None if result is None else result["ppo_env_steps_per_s"]
+        if round_ == 0:
+          settings[i] = result or {"devices": n, "timed_out_s": args.timeout}
+          settings[i].update(revision=revision or "working tree", rounds=[])
+          if result is not None:
+            print(f"{name}: PPO {rate:,.0f} env steps/s (depth off "
+                  f"{result['ppo_env_steps_per_s_depth_off']:,.0f}, one update pass "
+                  f"{result['ppo_env_steps_per_s_one_update']:,.0f}) | shares {result['share']}",
+                  flush=True)
+        elif rate is not None:
+          settings[i].setdefault("substeps", result["substeps"])
+          print(f"{name}: PPO {rate:,.0f} env steps/s", flush=True)
+        settings[i]["rounds"].append(rate)
+  for s in settings:
+    rates = [r for r in s["rounds"] if r is not None]
+    s["ppo_env_steps_per_s"] = round(statistics.median(rates), 1) if rates else None
+    if rates:
+      s["ppo_physics_over_c"] = round(s["ppo_env_steps_per_s"] * s["substeps"] / c_rate, 3)
   subprocess.run(["git", "-C", str(here), "worktree", "prune"], capture_output=True)
   base = settings[0]["ppo_env_steps_per_s"]
   speedup = [round(s["ppo_env_steps_per_s"] / base, 3) if base and s["ppo_env_steps_per_s"] else None

@@ -6,6 +6,7 @@ import pytest
 
 from mjx_setup.policies import controller
 from mjx_setup.sim import actuation
+from mjx_setup.sim import depth as depth_lib
 from mjx_setup.sim import env as E
 from mjx_setup.sim import env_config as env_config_lib
 from mjx_setup.sim import reference
@@ -405,16 +406,20 @@ def test_depth_refreshes_at_20hz_and_is_gimballed(env, fns):
 
 
 def test_batched_depth_wrapper_matches_inline_render():
+  """Training's batched depth (its 4x4 block means, as ppo_kwargs wraps it) against each env's own
+  render, at reset and at the 20 Hz refresh, held in between."""
   env = E.make(terrain="gaps", depth="external")
-  wrapped = training_ppo.wrap(env, episode_length=100)
+  wrapped = training_ppo.wrap(env, episode_length=100, depth_pool=4)
+  render = jax.jit(jax.vmap(lambda sim: depth_lib.block_means(env.render_depth(sim), 4)))
   state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(4), 2))
   step = jax.jit(wrapped.step)
   first = np.asarray(state.obs["pixels/depth"])
+  assert first.shape == (2, 12, 12, 1)
+  assert np.allclose(first, np.asarray(render(state.pipeline_state)))
   state = step(state, jnp.zeros((2, 12)))
   assert np.array_equal(np.asarray(state.obs["pixels/depth"]), first)   # held
   state = step(step(state, jnp.zeros((2, 12))), jnp.zeros((2, 12)))    # 6 physics steps: new frame
-  expected = jax.jit(jax.vmap(env.render_depth))(state.pipeline_state)
-  assert np.allclose(np.asarray(state.obs["pixels/depth"]), np.asarray(expected))
+  assert np.allclose(np.asarray(state.obs["pixels/depth"]), np.asarray(render(state.pipeline_state)))
   assert not np.array_equal(np.asarray(state.obs["pixels/depth"]), first)
 
 

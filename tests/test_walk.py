@@ -123,6 +123,26 @@ def test_networks_see_state_and_depth(policy_and_inputs):
   assert nets.value_network.apply(normalizer, value, obs).shape == (16,)
 
 
+def test_networks_on_the_training_env_s_pooled_depth_act_as_on_the_image(policy_and_inputs):
+  """Training hands the networks the depth image's 4x4 block means and builds them with
+  depth_pool 1 (training/ppo.py); the params and the actions are those of the saved networks,
+  which pool the 48x48 image themselves."""
+  from brax.training.acme import running_statistics
+  from mjx_setup.sim import depth as depth_lib
+  nets, normalizer, params, obs = policy_and_inputs
+  pooled = {**obs, "pixels/depth": depth_lib.block_means(obs["pixels/depth"], 4)}
+  assert pooled["pixels/depth"].shape == (16, 12, 12, 1)
+  pooled_nets = networks.make_ppo_networks(
+      {**OBS_SIZE, "pixels/depth": (12, 12, 1)}, 12, running_statistics.normalize,
+      policy_hidden_layer_sizes=(32, 32), value_hidden_layer_sizes=(16,), depth_pool=1)
+  assert (jax.tree.map(jnp.shape, pooled_nets.policy_network.init(jax.random.PRNGKey(0)))
+          == jax.tree.map(jnp.shape, params))
+  np.testing.assert_allclose(pooled_nets.policy_network.apply(normalizer, params, pooled),
+                             nets.policy_network.apply(normalizer, params, obs), atol=1e-6)
+  with pytest.raises(ValueError, match="depth_pool=5 must divide the depth image's 48x48"):
+    depth_lib.block_means(obs["pixels/depth"], 5)
+
+
 def test_export_numpy_and_onnx_match_jax(policy_and_inputs, tmp_path):
   ort = pytest.importorskip("onnxruntime")
   import onnx

@@ -5,6 +5,8 @@ Depth encoder, chosen by measurement on the 2-core CPU (DESIGN.md section 3, for
 4x4 average pooling then a dense layer ~145k images/s. So each network pools the image to 12x12
 (a pixel per ~4.6 degrees, enough to see a 0.3 m block edge two steps ahead), encodes it with one
 dense layer to `depth_features`, and concatenates that with the normalised state before its MLP.
+(PPO training hands the networks the pooled image and builds them with depth_pool 1: the same
+params and numbers.)
 Policy and value have their own encoders (no shared parameters, as in Brax's PPO).
 
 Observation normalisation is Brax's running mean/std on "state" only (Brax leaves "pixels/" keys
@@ -23,20 +25,18 @@ from brax.training import types
 from brax.training.agents.ppo import networks as ppo_networks
 from flax import linen
 
+from mjx_setup.sim import depth as depth_lib
+
 STATE_KEY, DEPTH_KEY = "state", "pixels/depth"
 MIN_STD = 0.001   # the tanh-Gaussian's smallest std (Brax's default)
 
 
 def average_pool(depth, p: int):
-  """(..., H, W, C) -> (..., H/p * W/p * C): the mean of each p x p block (rows, then columns).
-
-  A reshape and a mean, not `linen.avg_pool`: XLA:CPU's reduce_window took 2.7x as long for the
-  same numbers (5120 images, forward 11.1 vs 4.1 ms), and PPO pools every sample ~9 times."""
-  *batch, h, w, c = depth.shape
-  if h % p or w % p:
-    raise ValueError(f"depth_pool={p} must divide the depth image's {h}x{w} pixels")
-  blocks = depth.reshape(tuple(batch) + (h // p, p, w // p, p, c))
-  return blocks.mean(axis=(-4, -2)).reshape(tuple(batch) + (-1,))
+  """(..., H, W, C) -> (..., H/p * W/p * C): the mean of each p x p block (rows, then columns),
+  flattened. PPO pools every sample ~9 times, so training's env hands out the block means already
+  (training/ppo.py) and its networks pool with p = 1."""
+  blocks = depth_lib.block_means(depth, p)
+  return blocks.reshape(blocks.shape[:-3] + (-1,))
 
 
 class StateDepthMLP(linen.Module):

@@ -159,6 +159,18 @@ def ray_distances(heights, grid: terrain_lib.GridSpec, origin, dirs, camera: Cam
   return jnp.where(any_hit, t_hit, camera.far).reshape(shape)
 
 
+def block_means(image, p: int):
+  """(..., H, W, C) -> (..., H/p, W/p, C): the mean of each p x p pixel block.
+
+  A reshape and a mean, not `linen.avg_pool`: XLA:CPU's reduce_window took 2.7x as long for the
+  same numbers (5120 images, forward 11.1 vs 4.1 ms)."""
+  *batch, h, w, c = image.shape
+  if h % p or w % p:
+    raise ValueError(f"depth_pool={p} must divide the depth image's {h}x{w} pixels")
+  blocks = image.reshape(tuple(batch) + (h // p, p, w // p, p, c))
+  return blocks.mean(axis=(-4, -2))
+
+
 def to_pixels(distance, camera: CameraSpec = DEFAULT_CAMERA):
   return jnp.clip((distance - camera.near) / (camera.far - camera.near), 0.0, 1.0)
 

@@ -30,7 +30,8 @@ ends an evaluation episode; a training episode goes on to its time limit (`end_o
 
 Depth refresh under vmap: a per-env `lax.cond` becomes a select that renders every step. `vmapped`
 (which training's and evaluation's batches use) therefore renders once per batch, on a clock shared
-by all envs, with a real `cond` (`BatchedDepthWrapper`); an unwrapped env renders inline.
+by all envs, with a real `cond` (`BatchedDepthWrapper`); an unwrapped env renders inline. PPO
+training's batch hands out the image's 4x4 block means (12x12), the networks' own first step.
 
 The config (defaults and checks) is env_config.py.
 """
@@ -411,30 +412,50 @@ class BipedEnv(Env):
 class BatchedDepthWrapper(Wrapper):
   """Renders depth for the whole (vmapped) batch every DEPTH_EVERY physics steps, with a real cond.
 
-  Wraps a VmapWrapper'd BipedEnv built with config.depth == "external". The clock is shared by all
-  envs (it is not reset with an episode), so one scalar decides for the batch.
+  Wraps a VmapWrapper'd BipedEnv built with config.depth == "external" (or "off": a blank image).
+  The clock is shared by all envs (it is not reset with an episode), so one scalar decides for the
+  batch. With `pool` > 1 the observation is the image's pool x pool block means (48x48 -> 12x12
+  for 4), the first step of the networks (networks.average_pool): a rollout then stores 16x fewer
+  depth values per sample for PPO's update passes to shuffle and read.
   """
+
+  def __init__(self, env: Wrapper, pool: int = 1):
+    super().__init__(env)
+    mode = env.unwrapped.config.depth
+    if mode not in ("external", "off"):
+      raise ValueError(f"BatchedDepthWrapper renders depth for config.depth 'external' or 'off', "
+                       f"got {mode!r}")
+    self._pool = pool
+
+  def _pooled(self, state):
+    return state.replace(obs={**state.obs, "pixels/depth": depth_lib.block_means(
+        state.obs["pixels/depth"], self._pool)})
 
   def reset(self, rng):
     state = self.env.reset(rng)
     state.info["depth_clock"] = jnp.zeros(rng.shape[:-1], jnp.int32)
-    return state
+    return self._pooled(state) if self._pool > 1 else state
 
   def step(self, state, action):
-    state = self.env.step(state, action)
+    state = self.env.step(state, action)   # holds the last image ("external") or the blank ("off")
+    if self.env.unwrapped.config.depth == "off":
+      return state
     clock = state.info["depth_clock"] + self.env.unwrapped.config.substeps
-    render = jax.vmap(self.env.unwrapped.render_depth)
+    render = jax.vmap(lambda sim: depth_lib.block_means(self.env.unwrapped.render_depth(sim),
+                                                        self._pool))
     depth = jax.lax.cond(clock.reshape(-1)[0] % DEPTH_EVERY == 0,
                          lambda: render(state.pipeline_state), lambda: state.obs["pixels/depth"])
     state.info["depth_clock"] = clock
     return state.replace(obs={**state.obs, "pixels/depth": depth})
 
 
-def vmapped(env: BipedEnv) -> Wrapper:
+def vmapped(env: BipedEnv, depth_pool: int = 1) -> Wrapper:
   """`env` over a batch (Brax's VmapWrapper), its depth rendered once per batch when the config
-  says "external" (BatchedDepthWrapper)."""
+  says "external" (BatchedDepthWrapper), as `depth_pool` x `depth_pool` block means if > 1."""
   wrapped = brax_training.VmapWrapper(env)
-  return BatchedDepthWrapper(wrapped) if env.config.depth == "external" else wrapped
+  if env.config.depth == "external" or depth_pool > 1:
+    return BatchedDepthWrapper(wrapped, depth_pool)
+  return wrapped
 
 
 def motion_names(config: ml_collections.ConfigDict) -> tuple:

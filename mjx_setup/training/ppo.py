@@ -13,6 +13,7 @@ even (the stairs run: 14,324 of 14,400 s).
 """
 from __future__ import annotations
 
+import functools
 import math
 import pathlib
 import time
@@ -34,12 +35,14 @@ from mjx_setup.training.config import eval_env_config
 
 
 def wrap(env: env_lib.BipedEnv, episode_length: int = 1000, action_repeat: int = 1,
-         randomization_fn=None):
-  """`wrap_env_fn` for brax...ppo.train: vmap, batched 20 Hz depth, episodes, the guided curriculum
-  (when it has anything to do; see curriculum.py), auto-reset."""
+         randomization_fn=None, depth_pool: int = 1):
+  """`wrap_env_fn` for brax...ppo.train: vmap, batched 20 Hz depth (as `depth_pool` block means,
+  env.BatchedDepthWrapper), episodes, the guided curriculum (when it has anything to do; see
+  curriculum.py), auto-reset."""
   if randomization_fn is not None:
     raise ValueError("domain randomisation is not supported by mjx_setup.training.ppo.wrap")
-  wrapped = brax_training.EpisodeWrapper(env_lib.vmapped(env), episode_length, action_repeat)
+  wrapped = brax_training.EpisodeWrapper(env_lib.vmapped(env, depth_pool), episode_length,
+                                         action_repeat)
   if curriculum_lib.active(env.config):
     wrapped = curriculum_lib.GuidedCurriculumWrapper(wrapped)
   return AutoResetWrapper(wrapped)
@@ -83,8 +86,17 @@ def planned_steps(num_timesteps: int, p: ml_collections.ConfigDict) -> int:
 
 
 def ppo_kwargs(cfg: ml_collections.ConfigDict) -> dict:
-  """ppo.train's keyword arguments from a run config (all but steps, evals, seed, callbacks)."""
+  """ppo.train's keyword arguments from a run config (all but steps, evals, seed, callbacks).
+
+  The training env hands out the depth image's `depth_pool` block means, and its networks pool no
+  further: the same numbers and the same params as the saved networks, which pool the env's 48x48
+  image themselves (export, evaluation and the switching system keep that), at 1.24x the env
+  steps/s on one device (docs/simulation.md "Benchmarks"): the rollout's samples carry 144 depth
+  values instead of 2,304 through PPO's update passes.
+  """
   p = cfg.ppo
+  pooled_inputs = p.copy_and_resolve_references()
+  pooled_inputs.depth_pool = 1
   return dict(
       episode_length=int(p.episode_length), num_envs=int(p.num_envs),
       num_eval_envs=int(p.num_eval_envs), batch_size=int(p.batch_size),
@@ -93,8 +105,8 @@ def ppo_kwargs(cfg: ml_collections.ConfigDict) -> dict:
       entropy_cost=float(p.entropy_cost), discounting=float(p.discounting),
       gae_lambda=float(p.gae_lambda), clipping_epsilon=float(p.clipping_epsilon),
       reward_scaling=float(p.reward_scaling), max_grad_norm=p.max_grad_norm,
-      normalize_observations=bool(p.normalize_observations), network_factory=saved.network_factory(p),
-      wrap_env_fn=wrap, deterministic_eval=True, log_training_metrics=True,
+      normalize_observations=bool(p.normalize_observations), network_factory=saved.network_factory(pooled_inputs),
+      wrap_env_fn=functools.partial(wrap, depth_pool=int(p.depth_pool)), deterministic_eval=True, log_training_metrics=True,
       training_metrics_steps=int(p.training_metrics_steps))
 
 
