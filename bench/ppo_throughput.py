@@ -4,12 +4,13 @@ MuJoCo C, for each setting side by side in one run (a benchmark, not a test).
 Each setting runs in its own process (JAX fixes its CPU device count when it starts) and times
 brax...ppo.train on the run config (its training env: vmap, batched depth, guided curriculum,
 auto-reset) by Brax's own per-epoch clock (`training/sps`), every epoch after the first two (Brax
-compiles its training epoch at both), evaluations off, three times: as configured, with depth off, and with one update pass per
-batch instead of `num_updates_per_batch`. From the differences: the share of PPO's time spent on
-the depth images, on the update passes (the gradient steps over the batch), and the rest (physics,
-the env's own work and the rollout's policy). The env stepped alone with random actions, as this
-bench measured before, ran slower than PPO itself (its flailing robots make more contacts), which
-made the networks' share look like nothing. The parent process times native MuJoCo C on the same
+compiles its training epoch at both), evaluations off, three times: as configured, with depth
+off, and with one update pass per batch instead of `num_updates_per_batch`. From the
+differences: the share of PPO's time spent on the depth images, on the update passes (the
+gradient steps over the batch), and the rest (physics, the env's own work and the rollout's
+policy). The env stepped alone with random actions, as this bench measured before, ran slower
+than PPO itself (its flailing robots make more contacts), which made the networks' share look like
+nothing. The parent process times native MuJoCo C on the same
 model (`mujoco.rollout`, one thread, the env's start pose and small random torques) for the ratio
 PPO physics steps/s (env steps/s x substeps) / C steps/s.
 
@@ -188,6 +189,8 @@ def main(argv=None):
   if args.epochs <= COMPILING_EPOCHS:
     raise SystemExit(f"error: --epochs must be >= {COMPILING_EPOCHS + 1} (the first "
                      f"{COMPILING_EPOCHS} compile), got {args.epochs}")
+  if args.rounds < 1:
+    raise SystemExit(f"error: --rounds must be >= 1, got {args.rounds}")
   if args.worker is not None:
     print(json.dumps(worker(args)))
     return

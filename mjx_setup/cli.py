@@ -20,9 +20,9 @@ def use_compilation_cache() -> str:
 
 def use_host_devices(count: int) -> None:
   """Splits the CPU into `count` JAX devices, before JAX starts its backend; Brax's PPO then pmaps
-  its envs and batch over them. Whether that pays depends on the host and the loop (one host's
-  bench: 1.36x, 1.05x before training's env pooled the depth image; training runs there before
-  it: 0.97-1.10x; docs/simulation.md "Benchmarks"): measure it."""
+  its envs and batch over them. Whether that pays depends on the host and the loop (on one 2-core
+  host 1.36x in the bench and 1.58x in a training run; 1.05x before training's env pooled the depth
+  image; docs/simulation.md "Benchmarks"): measure it."""
   import os
   import jax
   cores = os.cpu_count() or 1
