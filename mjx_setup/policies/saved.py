@@ -6,6 +6,8 @@ switching system read them here.
 """
 from __future__ import annotations
 
+from typing import Optional
+
 import jax
 import ml_collections
 from brax.training.agents.ppo import networks as ppo_networks
@@ -19,8 +21,11 @@ LATEST = "latest"   # a run's newest checkpoint
 BEST = "best"   # the params of the best evaluation so far (eval/episode_success), same format
 
 
-def network_factory(cfg: ml_collections.ConfigDict):
-  return networks.factory(cfg.policy_hidden, cfg.value_hidden, cfg.depth_pool, cfg.depth_features)
+def network_factory(cfg: ml_collections.ConfigDict, depth_pool: Optional[int] = None):
+  """The networks of PPO config `cfg`; `depth_pool` overrides its pooling (training's env pools
+  the image already: training/ppo.py)."""
+  return networks.factory(cfg.policy_hidden, cfg.value_hidden,
+                          cfg.depth_pool if depth_pool is None else depth_pool, cfg.depth_features)
 
 
 def observation_normalizer(cfg):

@@ -427,22 +427,20 @@ class BatchedDepthWrapper(Wrapper):
                        f"got {mode!r}")
     self._pool = pool
 
-  def _pooled(self, state):
-    return state.replace(obs={**state.obs, "pixels/depth": depth_lib.block_means(
-        state.obs["pixels/depth"], self._pool)})
+  def _pooled(self, image):
+    return depth_lib.block_means(image, self._pool) if self._pool > 1 else image
 
   def reset(self, rng):
     state = self.env.reset(rng)
     state.info["depth_clock"] = jnp.zeros(rng.shape[:-1], jnp.int32)
-    return self._pooled(state) if self._pool > 1 else state
+    return state.replace(obs={**state.obs, "pixels/depth": self._pooled(state.obs["pixels/depth"])})
 
   def step(self, state, action):
     state = self.env.step(state, action)   # holds the last image ("external") or the blank ("off")
     if self.env.unwrapped.config.depth == "off":
       return state
     clock = state.info["depth_clock"] + self.env.unwrapped.config.substeps
-    render = jax.vmap(lambda sim: depth_lib.block_means(self.env.unwrapped.render_depth(sim),
-                                                        self._pool))
+    render = jax.vmap(lambda sim: self._pooled(self.env.unwrapped.render_depth(sim)))
     depth = jax.lax.cond(clock.reshape(-1)[0] % DEPTH_EVERY == 0,
                          lambda: render(state.pipeline_state), lambda: state.obs["pixels/depth"])
     state.info["depth_clock"] = clock

@@ -95,8 +95,6 @@ def ppo_kwargs(cfg: ml_collections.ConfigDict) -> dict:
   values instead of 2,304 through PPO's update passes.
   """
   p = cfg.ppo
-  pooled_inputs = p.copy_and_resolve_references()
-  pooled_inputs.depth_pool = 1
   return dict(
       episode_length=int(p.episode_length), num_envs=int(p.num_envs),
       num_eval_envs=int(p.num_eval_envs), batch_size=int(p.batch_size),
@@ -105,9 +103,10 @@ def ppo_kwargs(cfg: ml_collections.ConfigDict) -> dict:
       entropy_cost=float(p.entropy_cost), discounting=float(p.discounting),
       gae_lambda=float(p.gae_lambda), clipping_epsilon=float(p.clipping_epsilon),
       reward_scaling=float(p.reward_scaling), max_grad_norm=p.max_grad_norm,
-      normalize_observations=bool(p.normalize_observations), network_factory=saved.network_factory(pooled_inputs),
-      wrap_env_fn=functools.partial(wrap, depth_pool=int(p.depth_pool)), deterministic_eval=True, log_training_metrics=True,
-      training_metrics_steps=int(p.training_metrics_steps))
+      normalize_observations=bool(p.normalize_observations),
+      network_factory=saved.network_factory(p, depth_pool=1),
+      wrap_env_fn=functools.partial(wrap, depth_pool=int(p.depth_pool)), deterministic_eval=True,
+      log_training_metrics=True, training_metrics_steps=int(p.training_metrics_steps))
 
 
 def check_device_split(p: ml_collections.ConfigDict) -> int:
