@@ -177,6 +177,7 @@ def main(argv=None):
   from mjx_setup import paths
   from mjx_setup.evaluation import results
   from mjx_setup.policies import saved
+  from mjx_setup.policies import system
   from mjx_setup.sim import env as env_lib
   from mjx_setup.sim import actuation
   from mjx_setup.sim import reference
@@ -287,7 +288,6 @@ def main(argv=None):
     result.update(reference_speed=round(reference.speed(cfg.env.reference), 3))
   if args.kind == "target" and args.walk_checkpoint is not None:
     from mjx_setup.evaluation import value_check
-    from mjx_setup.policies import system
     from mjx_setup.policies import system_rollout
     setup, system_env = system.load(args.walk_checkpoint, checkpoint)
     no_setup, switches = system_rollout.rollout(system_env, setup, jax.random.PRNGKey(args.seed),
@@ -307,10 +307,15 @@ def main(argv=None):
                "evaluation_stochastic" if args.stochastic else "evaluation")
   title = (f"{args.kind} on {cfg.env.terrain} ({result['actions']} actions"
            + (", native MuJoCo C)" if args.backend == "c" else ")"))
+  trained_hold = system.trained_hold(cfg) if args.kind == "target" else (0.0, 0.0, 0.0)
   if args.heading_hold is not None:
     result.update(heading_hold=list(args.heading_hold))
     record_as += "_heading_hold" + lateral_suffix(args.heading_hold_lateral)
     title += f" with a heading hold {actuation.hold_words(args.heading_hold)} (not in the paper)"
+  elif any(trained_hold):   # a target trained under a hold runs with it (alone and in the system)
+    result.update(heading_hold=list(trained_hold), heading_hold_from="training")
+    title += (f" with the heading hold {actuation.hold_words(trained_hold)} it was trained under "
+              "(not in the paper)")
   if args.assist:
     result.update(assist=args.assist)
     record_as += f"_assist{args.assist:g}"
@@ -508,7 +513,7 @@ def single(args):
     raise ValueError(f"{checkpoint} holds a {cfg.get('kind', 'walk')} policy for "
                      f"{cfg.get('terrain')!r}, not a setup policy for {args.terrain!r}")
   walk = args.walk_checkpoint or pathlib.Path(cfg["walk_checkpoint"])
-  target = args.target_checkpoint or pathlib.Path(cfg["target_checkpoint"])
+  target = args.target_checkpoint or pathlib.Path(checkpoints.frozen_target(checkpoint))
   key, horizon = jax.random.PRNGKey(args.seed), int(args.horizon or 1200)
   roles = "switch" if args.sampled_roles is None else args.sampled_roles
   sampled = system.role_indices([r for r in roles.split(",") if r])

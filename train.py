@@ -93,6 +93,10 @@ def parse_args(argv=None):
                       "per rad of heading, both >= 0 (not in the paper; default 0 0, off; docs/training.md "
                       "\"Heading hold\"); target: steer the target policy the same way, throughout, "
                       "in training and in its evaluations")
+  p.add_argument("--heading-hold-lateral", type=float, default=None, metavar="RAD_PER_M",
+                 help="with --heading-hold: aim the held heading back at the course's centre line, "
+                      "atan(RAD_PER_M x side offset) rad toward it, instead of parallel to the "
+                      "course (>= 0; default 0; not in the paper; as eval.py's)")
   p.add_argument("--start-x-from", default=None, choices=("base", "feet"),
                  help="setup: what the paper's start distance (0-2.2 m before the block) measures, "
                       "in training and its evaluations: the base's x (default) or the gap from the "
@@ -118,6 +122,17 @@ def set_run_limits(cfg, args):
     if args.wall_clock_budget < 0:
       raise ValueError(f"--wall-clock-budget must be >= 0 seconds, got {args.wall_clock_budget}")
     cfg.wall_clock_budget_s = args.wall_clock_budget
+
+
+def heading_hold_gains(args) -> tuple:
+  """--heading-hold's (stance, swing) gains, with --heading-hold-lateral's third if given."""
+  if args.heading_hold_lateral is None:
+    return tuple(args.heading_hold)
+  if args.heading_hold is None:
+    raise ValueError("--heading-hold-lateral goes with --heading-hold")
+  if not args.heading_hold_lateral >= 0.0:
+    raise ValueError(f"--heading-hold-lateral must be >= 0 (rad per m), got {args.heading_hold_lateral}")
+  return (*args.heading_hold, args.heading_hold_lateral)
 
 
 def setup_config(args):
@@ -154,8 +169,8 @@ def setup_config(args):
     cfg.gait_control = True
   if args.gait_scales is not None:
     cfg.gait_scales = args.gait_scales
-  if args.heading_hold is not None:
-    cfg.heading_hold = tuple(args.heading_hold)
+  if args.heading_hold is not None or args.heading_hold_lateral is not None:
+    cfg.heading_hold = heading_hold_gains(args)
   if args.start_x_from is not None:
     cfg.start_x_from = args.start_x_from
   if args.no_extended_reward:
@@ -204,11 +219,11 @@ def main(argv=None):
     if value is not None:
       cfg.ppo[key] = value
   set_run_limits(cfg, args)
-  if args.heading_hold is not None:
+  if args.heading_hold is not None or args.heading_hold_lateral is not None:
     if args.kind != "target":
       raise ValueError("--heading-hold applies to target and setup")
     from mjx_setup.sim import actuation
-    cfg.env.heading_hold = actuation.heading_hold(args.heading_hold, from_handback=False)
+    cfg.env.heading_hold = actuation.heading_hold(heading_hold_gains(args), from_handback=False)
     actuation.check_heading_hold(cfg.env.heading_hold, cfg.env.actuation)
   if args.init_from is not None:
     if args.resume:

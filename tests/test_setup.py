@@ -507,6 +507,25 @@ def test_eval_export_writes_every_role_and_each_matches_jax(setup_run, capsys):
   assert "tau_theta" in system["rules"]["target -> walk"]
 
 
+def test_a_setup_policy_is_served_only_with_the_target_it_was_trained_against(tmp_path):
+  """The paper freezes the target: a setup policy's target checkpoint that has since been retrained
+  in place (other env steps or revision than its manifest recorded) is a one-line error, not a
+  silent new pairing; every shipped setup policy's target is still the one it was trained with."""
+  target, setup = tmp_path / "target", tmp_path / "setup"
+  for d in (target, setup):
+    d.mkdir()
+  (target / "manifest.json").write_text(json.dumps({"env_steps": 100, "git_revision": "abc"}))
+  (setup / "manifest.json").write_text(json.dumps({
+      "config": {"target_checkpoint": str(target)},
+      "frozen_policies": {"target": {"checkpoint": str(target), "env_steps": 100, "git_revision": "abc"}}}))
+  assert checkpoints.frozen_target(setup) == str(target)
+  (target / "manifest.json").write_text(json.dumps({"env_steps": 200, "git_revision": "abc"}))
+  with pytest.raises(checkpoints.CheckpointError, match="trained against .* at 100 env steps .* now holds 200"):
+    checkpoints.frozen_target(setup)
+  for shipped in sorted(POLICIES.glob("setup_*")):
+    checkpoints.frozen_target(shipped / "best")
+
+
 def test_successes_are_binned_by_start_distance():
   runs = {"setup": [dict(start=s, success=w) for s, w in
                     [(0.0, False), (0.34, True), (0.35, True), (1.49, False), (1.5, True), (2.2, True)]]}

@@ -15,6 +15,7 @@ from mjx_setup.policies import system_rollout
 from mjx_setup.sim import env as env_lib
 from mjx_setup.sim import oracle
 from mjx_setup.sim import reference
+from mjx_setup.sim import robot_state
 from mjx_setup.sim import rollouts
 from mjx_setup.training import config as training_config
 
@@ -127,6 +128,43 @@ def test_a_target_on_a_reshaped_gait_keeps_the_walks_clock():
                                        jnp.asarray([0.0]), jnp.asarray([0.5]))
     assert int(out["role"][0]) == controller.TARGET and int(out["motion"][0]) == 1
     assert bool(restart[0]) == restarts
+
+
+def test_a_target_trained_under_a_heading_hold_keeps_it_while_it_acts():
+  """A target trained with train.py target --heading-hold brings its gains into the system (env
+  target_holds, the role table); control_step hands them to the env while that target acts and
+  zeros to every other role; the env steers the acting target with them exactly as a hold set to
+  steer every gait role would, and a turned robot's step differs from the unsteered one."""
+  from mjx_setup.sim import actuation
+  gains = (0.2, 0.2, 0.5)
+  target = training_config.run_config("target", "hurdles")
+  assert system.trained_hold(target) == (0.0, 0.0, 0.0)
+  target.env.heading_hold = actuation.heading_hold(gains, from_handback=False)
+  cfg = system.env_config(training_config.run_config("walk"), target)
+  cfg.depth = "off"
+  table = system.single_table(cfg)
+  assert table.target_hold == (gains,)
+  info = {**system.initial_info(2), "role": jnp.asarray([controller.SETUP] * 2),
+          "pair": jnp.asarray([0, 0]), "engaged": jnp.asarray([0, 0])}
+  reading = types.SimpleNamespace(index=jnp.asarray([0, 0]), kind=jnp.asarray([table.codes[0]] * 2),
+                                  detected=jnp.asarray([True, True]))
+  out, _ = system.control_step(table, info, reading, jnp.asarray([False, False]), jnp.asarray([0.3, 0.3]),
+                               jnp.asarray([[5.0], [-5.0]]), jnp.asarray([0.0, 0.0]), jnp.asarray([0.5, 0.5]))
+  assert np.asarray(out["role"]).tolist() == [controller.TARGET, controller.SETUP]
+  np.testing.assert_allclose(np.asarray(out["target_hold"]), [gains, (0.0, 0.0, 0.0)])
+
+  env = env_lib.BipedEnv(cfg)
+  start = jax.jit(env.reset)(jax.random.PRNGKey(6))
+  assert abs(float(robot_state.yaw_of(start.pipeline_state.data.qpos[3:7]))) > 0.05   # turned
+  acting = {**start.info, "role": jnp.asarray(controller.TARGET), "motion": jnp.asarray(1)}
+  step = jax.jit(env.step)
+  qpos = lambda s: np.asarray(s.pipeline_state.data.qpos)
+  own = qpos(step(start.replace(info={**acting, "target_hold": jnp.asarray(gains)}), jnp.zeros(12)))
+  unsteered = qpos(step(start.replace(info=acting), jnp.zeros(12)))
+  assert not np.allclose(own, unsteered)
+  cfg.heading_hold = actuation.heading_hold(gains, roles="gait")
+  gait_held = jax.jit(env_lib.BipedEnv(cfg).step)(start.replace(info=acting), jnp.zeros(12))
+  np.testing.assert_allclose(own, qpos(gait_held), atol=1e-6)
 
 
 def test_td_errors_score_the_masked_steps_of_each_episode(no_setup_system):

@@ -211,11 +211,12 @@ def _episode(sim, e, horizon, seed):
     if env._gait_action:
       action, ref = (np.asarray(a) for a in actuation.gait_scaled(action, ref, stance, motion == 0,
                                                                  scale_residual))
-    # The heading hold steers the walk (after a hand-back, unless it is set to steer always).
-    if actuation.heading_hold_on(hold) and int(info["role"][0]) == controller.DEFAULT and (
-        bool(info["returned"][0]) or not hold.get("from_handback", True)):
-      ref = actuation.heading_held(ref, float(robot_state.yaw_of(data.qpos[3:7])), swing, hold,
-                                   float(data.qpos[1]))
+    # The heading hold steers the walk (after a hand-back, unless it is set to steer always), and
+    # an acting target trained under a hold keeps its own (as the env's step).
+    steering = int(info["role"][0]) == controller.DEFAULT and (
+        bool(info["returned"][0]) or not hold.get("from_handback", True))
+    ref = actuation.steered(ref, float(robot_state.yaw_of(data.qpos[3:7])), swing,
+                            float(data.qpos[1]), hold, steering, np.asarray(info["target_hold"][0]))
     for _ in range(cfg.substeps):   # the motor command is feedback at the physics rate, as in MJX
       data.ctrl[:] = actuation.motor_command(action, ref, data.qpos[qj], data.qvel[vj], cfg.actuation)
       mujoco.mj_step(model, data)

@@ -71,7 +71,7 @@ def served(names, with_setup: bool, setup_checkpoints: Optional[dict] = None) ->
     if setup is None and (paths.REPO / paths.shipped_path("setup", name)).is_dir():
       setup = str(paths.shipped_path("setup", name))
     if setup is not None:
-      target = checkpoints.read_manifest(setup)["config"]["target_checkpoint"]
+      target = checkpoints.frozen_target(setup)
     elif (paths.REPO / paths.shipped_path("target", name)).is_dir():
       target = str(paths.shipped_path("target", name))
     else:
@@ -151,6 +151,7 @@ def load(names, with_setup: bool, heading_hold=None, setup_checkpoints: Optional
   # Every target's expert motion (keyframes, or the gait as its file reshapes it); the single-
   # artifact system's target reward (a setup-training signal) has no meaning over several.
   env_cfg.target_references = {n: cfg.env.reference for n, (_, cfg, _) in targets.items()}
+  env_cfg.target_holds = {n: system.trained_hold(cfg) for n, (_, cfg, _) in targets.items()}
   if "target_reward" in env_cfg:
     del env_cfg["target_reward"]
   env_cfg.start_x = (START_BEFORE, START_BEFORE)

@@ -76,6 +76,24 @@ def read_manifest(path) -> dict:
     raise CheckpointError(f"corrupt checkpoint manifest {file}: {e}") from e
 
 
+def frozen_target(setup_checkpoint) -> str:
+  """The target checkpoint a setup policy was trained against (its config's), checked to hold the
+  policy it was trained with still (the env steps and revision its manifest recorded): a target
+  retrained in place would pair the setup policy with one it never saw (the paper's protocol
+  freezes the target)."""
+  manifest = read_manifest(setup_checkpoint)
+  target = manifest["config"]["target_checkpoint"]
+  frozen = (manifest.get("frozen_policies") or {}).get("target")
+  if frozen:
+    now = read_manifest(target)
+    trained, held = ((m.get("env_steps"), m.get("git_revision")) for m in (frozen, now))
+    if trained != held:
+      raise CheckpointError(f"{setup_checkpoint} was trained against {target} at {trained[0]} env "
+                            f"steps (git {str(trained[1])[:8]}), which now holds {held[0]} (git "
+                            f"{str(held[1])[:8]}): name the target it was trained with, or retrain it")
+  return target
+
+
 def record(path, key: str, value) -> None:
   """Sets manifest[key] = value in a checkpoint (e.g. its evaluation results), atomically."""
   path = paths.locate(path)

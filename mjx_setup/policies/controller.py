@@ -48,6 +48,15 @@ class RoleTable(NamedTuple):
   own_clock: tuple          # bool: that motion runs its own clock, restarted when it takes over
                             # (keyframes; a reshaped gait shares the walk's)
   entry: tuple              # per role (1 + 2 * artifacts): its entry in the stacked Policies
+  target_hold: tuple = ()   # (stance, swing, lateral): the heading hold its target was trained
+                            # under and keeps while it acts (zeros: none; (): none for any)
+
+  def target_holds(self) -> np.ndarray:
+    """(artifacts, 3) target_hold gains, zeros where none."""
+    holds = np.zeros((len(self.artifacts), 3), np.float32)
+    if self.target_hold:
+      holds[:] = np.asarray(self.target_hold, np.float32)
+    return holds
 
   @property
   def names(self) -> tuple:

@@ -219,7 +219,7 @@ def export_system(setup_checkpoint, out, walk_checkpoint=None, target_checkpoint
   if cfg.get("kind") != "setup":
     raise ValueError(f"{setup_checkpoint} holds a {cfg.get('kind', 'walk')} policy, not a setup policy")
   walk = str(walk_checkpoint or cfg["walk_checkpoint"])
-  target = str(target_checkpoint or cfg["target_checkpoint"])
+  target = str(target_checkpoint or checkpoints.frozen_target(setup_checkpoint))
   setup, env = setup_lib.load(walk, target, setup_checkpoint)
   depth_pool = int(saved.checkpoint_config(walk).ppo.depth_pool)   # the roles share the networks
   k_state, k_depth = jax.random.split(jax.random.PRNGKey(seed))
@@ -270,7 +270,11 @@ def export_system(setup_checkpoint, out, walk_checkpoint=None, target_checkpoint
           "target_motions": {n: r.to_dict() for n, r in env.config.target_references.items()},
           "target_motion_restarts_at_the_switch": {
               n: env_lib.own_clock(r) for n, r in env.config.target_references.items()},
-          "heading_hold": env.config.heading_hold.to_dict()},
+          "heading_hold": env.config.heading_hold.to_dict(),
+          # (stance, swing, lateral) of the hold each target was trained under, steering it while
+          # it acts (zeros: none; actuation.heading_held)
+          "target_heading_holds": {n: list(g) for n, g in
+                                   (env.config.get("target_holds", None) or {}).items()}},
       "observation": {"state": list(env.observation_size[networks.STATE_KEY]),
                       "depth": list(env.observation_size[networks.DEPTH_KEY]),
                       "camera": env.config.camera.to_dict(),

@@ -58,6 +58,7 @@ def env_config(walk_cfg: ml_collections.ConfigDict, target_cfg: ml_collections.C
     del cfg["curriculum"]
   cfg.target_references = {target_cfg.env.terrain: target_cfg.env.reference.copy_and_resolve_references()}
   cfg.target_reward = target_cfg.env.reward.copy_and_resolve_references()   # metrics["target_reward"]
+  cfg.target_holds = {target_cfg.env.terrain: trained_hold(target_cfg)}
   if heading_hold is not None:
     cfg.heading_hold = actuation.heading_hold(heading_hold)
   return cfg
@@ -72,16 +73,29 @@ def single_table(config: ml_collections.ConfigDict) -> controller.RoleTable:
 def table(config: ml_collections.ConfigDict, names, engages, entry) -> controller.RoleTable:
   """The role table of a system env over the artifacts `names` (pair order): which of them have
   policies (`engages`), their stacked Policies `entry` per role, their hand-back rules (artifact
-  files) and their targets' motions (the env's `target_references`; none: the walk's gait)."""
+  files), their targets' motions (the env's `target_references`; none: the walk's gait) and the
+  heading holds their targets were trained under (the env's `target_holds`; none: no hold)."""
   motions = env_lib.motion_names(config)
   refs = config.get("target_references", None) or {}
+  holds = config.get("target_holds", None) or {}
   return controller.RoleTable(
       artifacts=tuple(names), codes=tuple(artifacts.get(n).code for n in names),
       engages=tuple(engages), hands_back=tuple(artifacts.get(n).hands_back for n in names),
       handback_phase=tuple(artifacts.get(n).handback_phase for n in names),
       motion=tuple(motions.index(n) if n in refs else 0 for n in names),
       own_clock=tuple(n in refs and env_lib.own_clock(refs[n]) for n in names),
-      entry=tuple(entry))
+      entry=tuple(entry),
+      target_hold=tuple(tuple(float(g) for g in holds.get(n, (0.0, 0.0, 0.0))) for n in names))
+
+
+def trained_hold(target_cfg: ml_collections.ConfigDict) -> tuple:
+  """The (stance, swing, lateral) heading hold a target policy was trained under, which it keeps in
+  a switching system (zeros: none). Only a target's own env steers it throughout (train.py target
+  --heading-hold); any other hold in its config steers a walk it never ran beside."""
+  hold = actuation.heading_hold_of(target_cfg.env)
+  if hold.get("from_handback", True) or hold.get("roles", "walk") != "walk":
+    return (0.0, 0.0, 0.0)
+  return actuation.hold_gains(hold)
 
 
 def target_done(env: env_lib.BipedEnv, table: controller.RoleTable | None = None):
@@ -145,8 +159,8 @@ def load(walk_checkpoint, target_checkpoint, heading_hold=None, start_x_from: st
 def initial_info(episodes: int, slots: int = 1) -> dict:
   """The per-env bookkeeping `act` keeps in state.info: the controller's state (role kind, pair,
   engaged artifact), the acting expert motion (env.motion_names index), the first switch's
-  x and forward speed there, back to walk, and per artifact slot of the terrain whether a target
-  acted on it."""
+  x and forward speed there, back to walk, per artifact slot of the terrain whether a target
+  acted on it, and the acting target's own heading hold gains (zeros: none; env.py)."""
   return {"role": jnp.full((episodes,), controller.DEFAULT, jnp.int32),
           "pair": jnp.zeros((episodes,), jnp.int32),
           "engaged": jnp.full((episodes,), -1, jnp.int32),
@@ -154,7 +168,8 @@ def initial_info(episodes: int, slots: int = 1) -> dict:
           "switch_x": jnp.full((episodes,), jnp.inf, jnp.float32),
           "switch_speed": jnp.full((episodes,), jnp.nan, jnp.float32),
           "returned": jnp.zeros((episodes,), bool),
-          "targeted": jnp.zeros((episodes, slots), bool)}
+          "targeted": jnp.zeros((episodes, slots), bool),
+          "target_hold": jnp.zeros((episodes, 3), jnp.float32)}
 
 
 def control_step(table: controller.RoleTable, info: dict, reading, tau_theta, phase, switch_logits,
@@ -178,7 +193,9 @@ def control_step(table: controller.RoleTable, info: dict, reading, tau_theta, ph
           "switch_speed": jnp.where(first_target, speed, info["switch_speed"]),
           "returned": info["returned"] | ((old.kind == controller.TARGET)
                                           & (new.kind == controller.DEFAULT)),
-          "targeted": info["targeted"] | (on_slot & is_target[:, None])}, \
+          "targeted": info["targeted"] | (on_slot & is_target[:, None]),
+          "target_hold": jnp.where(is_target[:, None], jnp.asarray(table.target_holds())[new.pair],
+                                   0.0)}, \
       (motion != info["motion"]) & own_clock
 
 

@@ -110,22 +110,48 @@ def check_heading_hold(hold, params) -> None:
     raise ValueError(f"a heading hold moves the PD targets; actuation mode {params.mode!r} has none")
 
 
+def hold_gains(hold) -> tuple:
+  """A heading hold config's (stance, swing, lateral) gains, zeros when it is off: what a target
+  trained under a hold keeps in a switching system (env `target_holds`, controller.RoleTable)."""
+  return ((float(hold.stance), float(hold.swing), float(hold.get("lateral", 0.0)))
+          if heading_hold_on(hold) else (0.0, 0.0, 0.0))
+
+
 def heading_held(ref_joints, yaw, swing, hold, y=0.0):
   """`ref_joints` with the hip-yaw targets moved by the heading hold: at heading `yaw` (rad, 0
   along the course) and side offset `y` (m), with e = yaw + atan(hold.lateral * y) the heading's
   error from one aimed back at the centre line, the stance leg's by +hold.stance * e and the swing
-  leg's (swing: (2,) one-hot, right then left) by -hold.swing * e. Works on jax and NumPy arrays
-  alike."""
+  leg's (swing: (2,) one-hot, right then left) by -hold.swing * e. `hold` is a heading hold config
+  or its (3,) gains (stance, swing, lateral) as an array. Works on jax and NumPy arrays alike."""
   xp = np if isinstance(ref_joints, np.ndarray) else jnp
-  lateral = hold.get("lateral", 0.0)   # (0: the env's step program stays the heading-only one)
-  error = yaw + xp.arctan(lateral * y) if lateral else yaw
-  offset = xp.where(swing > 0.5, -hold.swing * error, hold.stance * error)
+  if hasattr(hold, "get"):
+    stance, swing_gain, lateral = hold.stance, hold.swing, hold.get("lateral", 0.0)
+  else:
+    stance, swing_gain, lateral = hold[0], hold[1], hold[2]
+  # (a config's lateral 0: the env's step program stays the heading-only one)
+  error = yaw + xp.arctan(lateral * y) if not isinstance(lateral, float) or lateral else yaw
+  offset = xp.where(swing > 0.5, -swing_gain * error, stance * error)
   hip = xp.asarray(HIP_YAW)
   if xp is np:
     out = ref_joints.copy()
     out[hip] += offset
     return out
   return ref_joints.at[hip].add(offset)
+
+
+def steered(ref_joints, yaw, swing, y, hold, steering, own_gains=None):
+  """The PD targets under the heading holds, for the env and the native C replay alike:
+  `ref_joints` moved by the config's `hold` where `steering` (the env's rule: which role, after
+  which hand-back), and by the acting target's own trained hold where its `own_gains` (3,) are not
+  all zero (a system env's state.info["target_hold"]; None: no such key). The target's own hold
+  wins where both would steer."""
+  xp = np if isinstance(ref_joints, np.ndarray) else jnp
+  out = ref_joints
+  if heading_hold_on(hold):
+    out = xp.where(steering, heading_held(ref_joints, yaw, swing, hold, y), out)
+  if own_gains is not None:
+    out = xp.where(xp.any(own_gains > 0.0), heading_held(ref_joints, yaw, swing, own_gains, y), out)
+  return out
 
 
 def motor_command(action, ref_joints, q, qdot, params):

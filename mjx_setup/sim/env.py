@@ -21,7 +21,8 @@ Guided curriculum (training/curriculum.py): assistive PD forces toward the exper
 a per-env level in `state.info["assist"]`, and random pushes on the base from
 `state.info["push_force"]`, both 0 when absent (an unwrapped or evaluation env); the terrain
 difficulty is per env already. Which policy acts (`state.info["role"]`, roles.py) matters only to
-the heading hold, which steers the walk alone unless its roles are "gait".
+the heading hold, which steers the walk alone unless its roles are "gait"; a system's target
+trained under a hold keeps it while it acts (`state.info["target_hold"]`, policies/system.py).
 
 An episode succeeds (`config.success`) by reaching the goal ("goal": the walk policy and the whole
 switching system), or, for a target policy, by tau_theta: the artifact traversed and both feet on
@@ -237,16 +238,19 @@ class BipedEnv(Env):
     if self._gait_action:
       action, ref_joints = actuation_lib.gait_scaled(action, ref_joints, self._stance, motion == 0,
                                                      self._gait_scales_residual)
-    if self._heading_hold is not None:
-      held = actuation_lib.heading_held(ref_joints, robot_state.yaw_of(sim.data.qpos[3:7]),
-                                        sim.swing, self._heading_hold, sim.data.qpos[1])
-      if self._heading_hold.get("roles", "walk") == "gait":
+    # A system env's acting target may keep the heading hold it was trained under (its gains in
+    # info["target_hold"], zeros for the other roles and for a target trained without one).
+    own_hold = state.info.get("target_hold")
+    if self._heading_hold is not None or own_hold is not None:
+      hold = self._heading_hold or actuation_lib.default_heading_hold()
+      if hold.get("roles", "walk") == "gait":
         steering = self._gait_motions[motion]
       else:
         steering = role == roles.DEFAULT
-        if self._heading_hold.get("from_handback", True):   # (no "returned" key: no hand-back yet)
+        if hold.get("from_handback", True):   # (no "returned" key: no hand-back yet)
           steering = steering & state.info.get("returned", jnp.zeros((), bool))
-      ref_joints = jnp.where(steering, held, ref_joints)
+      ref_joints = actuation_lib.steered(ref_joints, robot_state.yaw_of(sim.data.qpos[3:7]),
+                                         sim.swing, sim.data.qpos[1], hold, steering, own_hold)
     # The gait's base height is above the terrain under the robot; the jump's above the start ground.
     ground_z = jnp.where(above_terrain,
                          sim.data.qpos[2] - state.obs["state"][robot_state.SLICES["height"]], 0.0)

@@ -55,7 +55,7 @@ def run_config(terrain: str) -> ml_collections.ConfigDict:
       # share at 0-0.4 m for 7M env steps did not change that: docs/history.md, "Setup policy").
       start_x_focus=(0.0, 0.0),
       start_x_focus_share=0.0,    # in [0, 1]
-      # (stance, swing) gains of the walk's heading hold once the target has handed back (env
+      # (stance, swing[, lateral]) gains of the walk's heading hold once the target has handed back (env
       # `heading_hold`, actuation.heading_held; not in the paper, whose walk has no heading
       # input); (0, 0): off, the walk policy as it is.
       heading_hold=(0.0, 0.0),
@@ -112,8 +112,8 @@ def check_config(cfg) -> None:
   if cfg.get("gait_scales", "swing") != "swing" and not cfg.get("gait_control", False):
     raise ValueError(f"gait_scales={cfg.gait_scales!r} scales the gait action: it needs gait_control")
   hold = tuple(cfg.get("heading_hold", (0.0, 0.0)))
-  if len(hold) != 2 or not min(hold) >= 0.0:
-    raise ValueError(f"heading_hold must be (stance, swing) gains >= 0, got {hold}")
+  if len(hold) not in (2, 3) or not min(hold) >= 0.0:
+    raise ValueError(f"heading_hold must be (stance, swing[, lateral]) gains >= 0, got {hold}")
   env_config_lib.check_start_x_from(cfg.get("start_x_from", "base"), "start_x_from")
   p = cfg.ppo
   system.role_indices(p.eval_sampled_roles)
