@@ -55,9 +55,9 @@ def run_config(terrain: str) -> ml_collections.ConfigDict:
       # share at 0-0.4 m for 7M env steps did not change that: docs/history.md, "Setup policy").
       start_x_focus=(0.0, 0.0),
       start_x_focus_share=0.0,    # in [0, 1]
-      # (stance, swing[, lateral]) gains of the walk's heading hold once the target has handed back (env
-      # `heading_hold`, actuation.heading_held; not in the paper, whose walk has no heading
-      # input); (0, 0): off, the walk policy as it is.
+      # (stance, swing[, lateral]) gains of the walk's heading hold once the target has handed
+      # back (env `heading_hold`, actuation.heading_held; not in the paper, whose walk has no
+      # heading input); (0, 0): off, the walk policy as it is.
       heading_hold=(0.0, 0.0),
       # What the start distance measures, training and the evaluations in it (env
       # `start_x_from`): "base" (the shipped run to 30.00M env steps) or "feet" (no start with the
