@@ -36,7 +36,8 @@ def parse_args(argv=None):
                  help="run directory (default runs/walk, runs/target_<terrain>, runs/setup_<terrain>); "
                       "a directory that holds a run is never written over: --resume continues it")
   p.add_argument("--resume", action="store_true",
-                 help="continue the run in --run-dir from its latest checkpoint (step count carried on)")
+                 help="continue the run in --run-dir from its latest checkpoint (step count carried on); "
+                      "walk and target take the run's own config.json unless --config is given")
   p.add_argument("--config", default=None,
                  help="JSON file of config overrides, nested like the printed config (--print-config)")
   p.add_argument("--num-timesteps", type=int, default=None, help="total env steps of the run")
@@ -212,7 +213,12 @@ def main(argv=None):
                                  reset_action_std=args.reset_action_std)
     print(json.dumps({"out": str(out), **metrics}))
     return 0
-  cfg = training_config.load_run_config(args.config, args.kind, args.terrain)
+  out = args.out or pathlib.Path("runs") / (args.kind if args.kind == "walk" else
+                                            f"target_{args.terrain}")
+  config_path = args.config
+  if args.resume and config_path is None and (out / "config.json").is_file():
+    config_path = out / "config.json"   # a resumed run goes on under the config it was started with
+  cfg = training_config.load_run_config(config_path, args.kind, args.terrain)
   for flag, key in (("num_timesteps", "num_timesteps"), ("num_envs", "num_envs"),
                     ("num_evals", "num_evals"), ("seed", "seed")):
     value = getattr(args, flag)
@@ -238,8 +244,6 @@ def main(argv=None):
   if args.print_config:
     print(cfg.to_json(indent=2))
     return 0
-  out = args.out or pathlib.Path("runs") / (args.kind if args.kind == "walk" else
-                                            f"target_{args.terrain}")
   _, metrics = training_ppo.train(cfg, out, resume=args.resume, reset_action_std=args.reset_action_std)
   print(json.dumps({"out": str(out), **{k: metrics[k] for k in sorted(metrics) if k.startswith("eval/episode_")
                                          and not k.endswith("_std")}}))

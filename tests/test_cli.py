@@ -1,6 +1,8 @@
 """Bad input to every command line (train.py, eval.py, the export and replay modules) is one line
-naming the bad value, exit status 2, never a traceback. Each case is its own subprocess, as is
-the check that --host-devices' split of the CPU gives devices a pmap runs on."""
+naming the bad value, exit status 2, never a traceback. Each case is its own subprocess, as are
+the check that --host-devices' split of the CPU gives devices a pmap runs on and the config a
+resumed run takes."""
+import json
 import os
 import subprocess
 import sys
@@ -78,3 +80,23 @@ def test_host_devices_split_the_cpu_into_devices_that_pmap_runs_on():
   done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
   assert done.returncode == 0, done.stderr[-2000:]
   assert done.stdout.split("\n")[-2] == "2 [3.0, 12.0]"
+
+
+def test_a_resumed_run_takes_its_own_config_unless_one_is_given(tmp_path):
+  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  saved = json.loads(subprocess.run(
+      [sys.executable, "train.py", "target", "--terrain", "hurdles", "--heading-hold", "0.2", "0.2",
+       "--num-evals", "7", "--print-config"], cwd=root, capture_output=True, text=True, check=True).stdout)
+  (tmp_path / "config.json").write_text(json.dumps(saved))
+
+  def printed(*flags):
+    done = subprocess.run([sys.executable, "train.py", "target", "--terrain", "hurdles", "--run-dir",
+                           str(tmp_path), "--print-config", *flags], cwd=root, capture_output=True,
+                          text=True, check=True)
+    return json.loads(done.stdout)
+  resumed = printed("--resume")
+  assert resumed == saved and resumed["env"]["heading_hold"]["stance"] == 0.2
+  assert printed()["env"]["heading_hold"] != saved["env"]["heading_hold"]   # a new run: the defaults
+  given = tmp_path / "given.json"
+  given.write_text(json.dumps({"ppo": {"num_evals": 3}}))
+  assert printed("--resume", "--config", str(given))["ppo"]["num_evals"] == 3
