@@ -37,7 +37,7 @@ def parse_args(argv=None):
                       "a directory that holds a run is never written over: --resume continues it")
   p.add_argument("--resume", action="store_true",
                  help="continue the run in --run-dir from its latest checkpoint (step count carried on); "
-                      "walk and target take the run's own config.json unless --config is given")
+                      "it takes the run's own config.json unless --config is given")
   p.add_argument("--config", default=None,
                  help="JSON file of config overrides, nested like the printed config (--print-config)")
   p.add_argument("--num-timesteps", type=int, default=None, help="total env steps of the run")
@@ -136,8 +136,22 @@ def heading_hold_gains(args) -> tuple:
   return (*args.heading_hold, args.heading_hold_lateral)
 
 
-def setup_config(args):
-  """The setup run's config from its defaults, --config and the flags."""
+def run_dir(args) -> pathlib.Path:
+  """--run-dir, or the kind's default under runs/."""
+  return args.out or pathlib.Path("runs") / (args.kind if args.kind == "walk" else
+                                             f"{args.kind}_{args.terrain}")
+
+
+def config_file(args, out: pathlib.Path):
+  """--config, or on --resume the run's own config.json: a resumed run goes on under the config
+  it was started with."""
+  if args.config is None and args.resume and (out / "config.json").is_file():
+    return out / "config.json"
+  return args.config
+
+
+def setup_config(args, config_path):
+  """The setup run's config from its defaults, the config file and the flags."""
   import math
   from mjx_setup.training import config as training_config
   from mjx_setup.training import setup_config
@@ -150,8 +164,8 @@ def setup_config(args):
     raise ValueError("--init-from applies to walk and target; a setup policy starts from its walk "
                      "checkpoint (--walk-checkpoint; --no-init for fresh networks)")
   cfg = setup_config.run_config(args.terrain)
-  if args.config:
-    training_config.merge_config(cfg, training_config.load_run_config_overrides(args.config))
+  if config_path:
+    training_config.merge_config(cfg, training_config.load_run_config_overrides(config_path))
   for flag, key in (("num_timesteps", "num_timesteps"), ("num_envs", "num_envs"), ("seed", "seed")):
     if getattr(args, flag) is not None:
       cfg.ppo[key] = getattr(args, flag)
@@ -203,22 +217,18 @@ def main(argv=None):
         raise ValueError(f"--{flag.replace('_', '-')} applies to setup only")
   if args.kind == "setup":
     from mjx_setup.training import setup_ppo
-    cfg = setup_config(args)
+    out = run_dir(args)
+    cfg = setup_config(args, config_file(args, out))
     if args.print_config:
       print(cfg.to_json(indent=2))
       return 0
-    out = args.out or pathlib.Path("runs") / f"setup_{args.terrain}"
     _, metrics = setup_ppo.train(cfg, out, resume=args.resume,
                                  reset_switch_prob=args.reset_switch_prob,
                                  reset_action_std=args.reset_action_std)
     print(json.dumps({"out": str(out), **metrics}))
     return 0
-  out = args.out or pathlib.Path("runs") / (args.kind if args.kind == "walk" else
-                                            f"target_{args.terrain}")
-  config_path = args.config
-  if args.resume and config_path is None and (out / "config.json").is_file():
-    config_path = out / "config.json"   # a resumed run goes on under the config it was started with
-  cfg = training_config.load_run_config(config_path, args.kind, args.terrain)
+  out = run_dir(args)
+  cfg = training_config.load_run_config(config_file(args, out), args.kind, args.terrain)
   for flag, key in (("num_timesteps", "num_timesteps"), ("num_envs", "num_envs"),
                     ("num_evals", "num_evals"), ("seed", "seed")):
     value = getattr(args, flag)

@@ -100,3 +100,14 @@ def test_a_resumed_run_takes_its_own_config_unless_one_is_given(tmp_path):
   given = tmp_path / "given.json"
   given.write_text(json.dumps({"ppo": {"num_evals": 3}}))
   assert printed("--resume", "--config", str(given))["ppo"]["num_evals"] == 3
+
+
+def test_a_resumed_setup_run_takes_its_own_config(tmp_path):
+  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  setup = [sys.executable, "train.py", "setup", "--terrain", "jump", "--print-config"]
+  saved = json.loads(subprocess.run([*setup, "--heading-hold", "0.2", "0.2"], cwd=root,
+                                    capture_output=True, text=True, check=True).stdout)
+  (tmp_path / "config.json").write_text(json.dumps(saved))
+  done = subprocess.run([*setup, "--run-dir", str(tmp_path), "--resume"], cwd=root,
+                        capture_output=True, text=True, check=True)
+  assert json.loads(done.stdout) == saved
