@@ -172,9 +172,14 @@ def test_a_walking_targets_setup_run_is_the_jumps_with_a_budget():
     assert cfg.pop("success_criterion") == 0.8   # no single-artifact figure in the paper
     assert cfg == jump, name
   # The shipped gaps and hurdles setups ran on this default (`train.py setup --terrain gaps`
-  # repeats it).
+  # repeats it); the hurdles' against the target as it was then (frozen/), since retrained.
   for name in ("gaps", "hurdles"):
-    assert shipped_setup_config(name) == json.loads(setup_config.run_config(name).to_json()), name
+    shipped, default = shipped_setup_config(name), json.loads(setup_config.run_config(name).to_json())
+    if name == "hurdles":
+      assert (shipped.pop("target_checkpoint"), default.pop("target_checkpoint")) == (
+          "assets/policies/target_hurdles/frozen", "assets/policies/target_hurdles/latest")
+      assert (REPO / "assets/policies/target_hurdles/frozen/manifest.json").is_file()
+    assert shipped == default, name
 
 
 def test_each_reward_variant_is_the_papers_formula():
