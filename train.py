@@ -215,10 +215,11 @@ def main(argv=None):
                  "reset_switch_prob"):
       if getattr(args, flag) not in (None, False):
         raise ValueError(f"--{flag.replace('_', '-')} applies to setup only")
+  out = run_dir(args)
+  config_path = config_file(args, out)
   if args.kind == "setup":
     from mjx_setup.training import setup_ppo
-    out = run_dir(args)
-    cfg = setup_config(args, config_file(args, out))
+    cfg = setup_config(args, config_path)
     if args.print_config:
       print(cfg.to_json(indent=2))
       return 0
@@ -227,8 +228,7 @@ def main(argv=None):
                                  reset_action_std=args.reset_action_std)
     print(json.dumps({"out": str(out), **metrics}))
     return 0
-  out = run_dir(args)
-  cfg = training_config.load_run_config(config_file(args, out), args.kind, args.terrain)
+  cfg = training_config.load_run_config(config_path, args.kind, args.terrain)
   for flag, key in (("num_timesteps", "num_timesteps"), ("num_envs", "num_envs"),
                     ("num_evals", "num_evals"), ("seed", "seed")):
     value = getattr(args, flag)

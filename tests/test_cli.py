@@ -9,6 +9,7 @@ import sys
 
 import pytest
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 @pytest.mark.parametrize("args, message", [
     (["train.py", "walk", "--config", "no/such.json"], "config file not found: no/such.json"),
@@ -57,8 +58,7 @@ import pytest
                  marks=pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs 2 CPU cores")),
 ])
 def test_cli_bad_input_is_one_line_not_a_traceback(args, message):
-  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-  done = subprocess.run([sys.executable, *args], cwd=root, capture_output=True, text=True)
+  done = subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True)
   assert done.returncode == 2
   assert message in done.stderr and "Traceback" not in done.stderr
 
@@ -83,15 +83,14 @@ def test_host_devices_split_the_cpu_into_devices_that_pmap_runs_on():
 
 
 def test_a_resumed_run_takes_its_own_config_unless_one_is_given(tmp_path):
-  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
   saved = json.loads(subprocess.run(
       [sys.executable, "train.py", "target", "--terrain", "hurdles", "--heading-hold", "0.2", "0.2",
-       "--num-evals", "7", "--print-config"], cwd=root, capture_output=True, text=True, check=True).stdout)
+       "--num-evals", "7", "--print-config"], cwd=ROOT, capture_output=True, text=True, check=True).stdout)
   (tmp_path / "config.json").write_text(json.dumps(saved))
 
   def printed(*flags):
     done = subprocess.run([sys.executable, "train.py", "target", "--terrain", "hurdles", "--run-dir",
-                           str(tmp_path), "--print-config", *flags], cwd=root, capture_output=True,
+                           str(tmp_path), "--print-config", *flags], cwd=ROOT, capture_output=True,
                           text=True, check=True)
     return json.loads(done.stdout)
   resumed = printed("--resume")
@@ -103,11 +102,10 @@ def test_a_resumed_run_takes_its_own_config_unless_one_is_given(tmp_path):
 
 
 def test_a_resumed_setup_run_takes_its_own_config(tmp_path):
-  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
   setup = [sys.executable, "train.py", "setup", "--terrain", "jump", "--print-config"]
-  saved = json.loads(subprocess.run([*setup, "--heading-hold", "0.2", "0.2"], cwd=root,
+  saved = json.loads(subprocess.run([*setup, "--heading-hold", "0.2", "0.2"], cwd=ROOT,
                                     capture_output=True, text=True, check=True).stdout)
   (tmp_path / "config.json").write_text(json.dumps(saved))
-  done = subprocess.run([*setup, "--run-dir", str(tmp_path), "--resume"], cwd=root,
+  done = subprocess.run([*setup, "--run-dir", str(tmp_path), "--resume"], cwd=ROOT,
                         capture_output=True, text=True, check=True)
   assert json.loads(done.stdout) == saved
