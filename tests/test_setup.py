@@ -171,14 +171,16 @@ def test_a_walking_targets_setup_run_is_the_jumps_with_a_budget():
         name, f"assets/policies/target_{name}/latest")
     assert cfg.pop("success_criterion") == 0.8   # no single-artifact figure in the paper
     assert cfg == jump, name
-  # The shipped gaps and hurdles setups ran on this default (`train.py setup --terrain gaps`
-  # repeats it); the hurdles' against the target as it was then (frozen/), since retrained.
+  # The shipped hurdles and stairs setups trained against their targets as they were then
+  # (frozen/), since retrained; the gaps and hurdles setups ran on this default otherwise
+  # (`train.py setup --terrain gaps` repeats it).
+  for name in ("hurdles", "stairs"):
+    assert shipped_setup_config(name)["target_checkpoint"] == f"assets/policies/target_{name}/frozen"
+    assert (REPO / f"assets/policies/target_{name}/frozen/manifest.json").is_file()
   for name in ("gaps", "hurdles"):
     shipped, default = shipped_setup_config(name), json.loads(setup_config.run_config(name).to_json())
     if name == "hurdles":
-      assert (shipped.pop("target_checkpoint"), default.pop("target_checkpoint")) == (
-          "assets/policies/target_hurdles/frozen", "assets/policies/target_hurdles/latest")
-      assert (REPO / "assets/policies/target_hurdles/frozen/manifest.json").is_file()
+      shipped.pop("target_checkpoint"), default.pop("target_checkpoint")
     assert shipped == default, name
 
 
