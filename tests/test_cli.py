@@ -11,6 +11,7 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
+
 @pytest.mark.parametrize("args, message", [
     (["train.py", "walk", "--config", "no/such.json"], "config file not found: no/such.json"),
     (["train.py", "target", "--terrain", "flat"], "no target policy for terrain 'flat'"),

@@ -174,13 +174,14 @@ def test_a_walking_targets_setup_run_is_the_jumps_with_a_budget():
   # The shipped hurdles and stairs setups trained against their targets as they were then
   # (frozen/), since retrained; the gaps and hurdles setups ran on this default otherwise
   # (`train.py setup --terrain gaps` repeats it).
-  for name in ("hurdles", "stairs"):
+  retrained = ("hurdles", "stairs")
+  for name in retrained:
     assert shipped_setup_config(name)["target_checkpoint"] == f"assets/policies/target_{name}/frozen"
     assert (REPO / f"assets/policies/target_{name}/frozen/manifest.json").is_file()
   for name in ("gaps", "hurdles"):
     shipped, default = shipped_setup_config(name), json.loads(setup_config.run_config(name).to_json())
-    if name == "hurdles":
-      shipped.pop("target_checkpoint"), default.pop("target_checkpoint")
+    if name in retrained:
+      del shipped["target_checkpoint"], default["target_checkpoint"]
     assert shipped == default, name
 
 
