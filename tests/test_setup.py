@@ -171,18 +171,16 @@ def test_a_walking_targets_setup_run_is_the_jumps_with_a_budget():
         name, f"assets/policies/target_{name}/latest")
     assert cfg.pop("success_criterion") == 0.8   # no single-artifact figure in the paper
     assert cfg == jump, name
-  # The shipped hurdles and stairs setups trained against their targets as they were then
-  # (frozen/), since retrained; the gaps and hurdles setups ran on this default otherwise
-  # (`train.py setup --terrain gaps` repeats it).
-  retrained = ("hurdles", "stairs")
-  for name in retrained:
-    assert shipped_setup_config(name)["target_checkpoint"] == f"assets/policies/target_{name}/frozen"
-    assert (REPO / f"assets/policies/target_{name}/frozen/manifest.json").is_file()
-  for name in ("gaps", "hurdles"):
+  # The shipped gaps, hurdles and stairs setups ran on this default (`train.py setup --terrain
+  # gaps` repeats it), against the targets shipped today; the first hurdles and stairs setups,
+  # kept as runs, trained against the first targets, kept beside them (frozen/).
+  for name in ("gaps", "hurdles", "stairs"):
     shipped, default = shipped_setup_config(name), json.loads(setup_config.run_config(name).to_json())
-    if name in retrained:
-      del shipped["target_checkpoint"], default["target_checkpoint"]
     assert shipped == default, name
+  for name in ("hurdles", "stairs"):
+    first = json.loads((REPO / f"assets/runs/setup_{name}/config.json").read_text())
+    assert first["target_checkpoint"] == f"assets/policies/target_{name}/frozen"
+    assert (REPO / first["target_checkpoint"] / "manifest.json").is_file()
 
 
 def test_each_reward_variant_is_the_papers_formula():
