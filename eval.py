@@ -113,6 +113,10 @@ def parse_args(argv=None):
                  help="target: also evaluate No Setup Policy (walk policy, then this target policy); "
                       "single, sequence: the walk policy (default: the setup run's, else "
                       "the shipped walk)")
+  p.add_argument("--setup-checkpoints", default=None, metavar="ARTIFACT=CHECKPOINT,...",
+                 help="sequence: serve these artifacts by these setup policies (and the targets they "
+                      "were trained against) instead of the shipped ones, e.g. "
+                      "stones=runs/setup_stones/best")
   p.add_argument("--target-checkpoint", type=pathlib.Path, default=None,
                  help="single: the target policy (default: the setup run's)")
   p.add_argument("--sampled-roles", default=None,
@@ -152,7 +156,10 @@ def parse_args(argv=None):
   p.add_argument("--save-states", type=pathlib.Path, default=None,
                  help="single: also write the states the setup policy acted in (Setup Policy row, "
                       "before each run ended) to this .npz, as start states for a target fine-tune "
-                      "(env config start_states, start_states_share)")
+                      "(env config start_states, start_states_share); sequence, with --rows "
+                      "with_setup: a directory, one <artifact>.npz each of the states the runs "
+                      "handed that artifact's setup policy at its detection (start_states.takeovers), "
+                      "as start states for a setup run")
   p.add_argument("--save-states-every", type=int, default=10,
                  help="single, with --save-states: keep every Nth policy step of each run")
   p.add_argument("--save-states-before-switch", type=int, default=None, metavar="K",
@@ -390,10 +397,11 @@ def sequence_eval(args):
   import time
   from mjx_setup import paths
   from mjx_setup.policies import system_rollout
+  from mjx_setup.sim import start_states
   from mjx_setup.sim import terrain as terrain_lib
   for flag, value in (("--terrain", args.terrain), ("--checkpoint", args.checkpoint),
                       ("--target-checkpoint", args.target_checkpoint), ("--start-x-from", args.start_x_from),
-                      ("--save-states", args.save_states), ("--gif", args.gif)):
+                      ("--gif", args.gif)):
     if value is not None:
       raise ValueError(f"{flag} does not go with sequence")
   if args.stochastic or args.value_check or args.assist or args.record:
@@ -411,19 +419,25 @@ def sequence_eval(args):
   if args.backend == "c" and args.strip:
     raise ValueError("--strip does not go with --backend c (the C replay keeps no trajectory)")
   rows = sequence.check_rows(args.rows.split(",") if args.rows else sequence.ROWS)
+  setup_checkpoints = sequence.parse_setup_checkpoints(args.setup_checkpoints or "", names)
+  if args.save_states is not None and (tuple(rows) != ("with_setup",) or args.backend == "c"):
+    raise ValueError("--save-states with sequence records the MJX With Setup row alone: pass "
+                     f"--rows with_setup (got --rows {','.join(rows)}, --backend {args.backend})")
   key = jax.random.PRNGKey(args.seed)
   result = {"runs": args.episodes, "artifacts": list(names), "seed": args.seed}
   seconds = {"compile": 0.0, "run": 0.0}
   shown = grid = None
   for row in rows:
     setup, env, serving = sequence.load(names, row == "with_setup", args.heading_hold,
+                                        setup_checkpoints=setup_checkpoints,
                                         walk_checkpoint=args.walk_checkpoint,
                                         heading_hold_roles=args.heading_hold_roles or "walk",
                                         start_spread=args.start_spread, field_width=args.field_width)
     setup = setup._replace(sampled=sampled)
     horizon = args.horizon or sequence.horizon_for(env)
+    record = start_states.recorder(env.grid, engaged=True) if args.save_states else None
     rollout = system_rollout.make_rollout(env, setup.apply_fn, setup.distribution, args.episodes, horizon,
-                                  setup.sampled, table=setup.table)
+                                  setup.sampled, record=record, table=setup.table)
     fallbacks = [n for n, s in serving.items() if s.target is None]
     print(f"{sequence.ROW_NAMES[row]}: " + ", ".join(f"{n}: {s.label()}" for n, s in serving.items()))
     if fallbacks:
@@ -459,6 +473,12 @@ def sequence_eval(args):
           f"({compile_s:.0f} s compile, {run_s:.0f} s run)")
     if row == "with_setup" or shown is None:
       shown, grid = episodes, env.grid
+    if args.save_states:
+      for pair, name in enumerate(setup.table.artifacts):
+        if serving[name].setup:
+          snapshots = start_states.takeovers(episodes.recorded, episodes.steps, pair)
+          print(f"wrote {start_states.save(args.save_states / f'{name}.npz', snapshots)} "
+                f"({len(snapshots.qpos)} states handed to the {name} setup policy)")
   result.update(seconds=seconds, sampled_roles=[system.SAMPLED_NAMES[r] for r in sampled],
                 start=(f"{sequence.START_BEFORE} m before the first artifact, side +-"
                        f"{env.config.start_y:g} m, heading +-{env.config.start_yaw:g} rad"),

@@ -123,10 +123,14 @@ def test_start_states_are_placed_before_the_artifact_and_mixed_by_share(fns, tmp
   qpos = plain.data.qpos.at[:, 7:].add(0.2).at[:, 2].add(0.05)   # a bent, lifted stance
   qvel = jnp.broadcast_to(jnp.linspace(-1.0, 1.0, env.mj_model.nv), plain.data.qvel.shape)
   relative = SS.to_relative(qpos, plain.terrain.heights, plain.terrain.artifact_start[:, 0], env.grid)
-  path = SS.save(tmp_path / "states.npz", SS.Snapshots(np.asarray(relative[:1]), np.asarray(qvel[:1])))
+  path = SS.save(tmp_path / "states.npz", SS.Snapshots(np.asarray(relative[:1]), np.asarray(qvel[:1]),
+                                                      np.array([0.3]), np.array([[0.0, 1.0]])))
   only = E.make(terrain="jump", difficulty=0.6, depth="off", start_states=str(path),
                 start_states_share=1.0)
   other = jax.jit(jax.vmap(only.reset))(jax.random.split(jax.random.PRNGKey(4), 4)).pipeline_state
+  # Mid-stride: the gait's clock and swing flags as stored, not a standing start's.
+  np.testing.assert_allclose(np.asarray(other.phase), 0.3, atol=1e-6)
+  np.testing.assert_array_equal(np.asarray(other.swing), [[0.0, 1.0]] * 4)
   offset = float(qpos[0, 0] - plain.terrain.artifact_start[0, 0])
   np.testing.assert_allclose(np.asarray(other.data.qpos[:, 0] - other.terrain.artifact_start[:, 0]),
                              offset, atol=1e-5)
@@ -142,6 +146,12 @@ def test_start_states_are_placed_before_the_artifact_and_mixed_by_share(fns, tmp
   assert 6 <= from_snapshot.sum() <= 26
   nominal = np.asarray(mixed.data.qpos[~from_snapshot, 7:])
   np.testing.assert_allclose(nominal, np.broadcast_to(np.asarray(plain.data.qpos[0, 7:]), nominal.shape))
+  np.testing.assert_array_equal(np.asarray(mixed.swing[~from_snapshot]), [[1.0, 0.0]] * int((~from_snapshot).sum()))
+  # A file without clock and swing flags (saved before they were kept) starts them standing.
+  bare = SS.save(tmp_path / "bare.npz", SS.Snapshots(np.asarray(relative[:1]), np.asarray(qvel[:1])))
+  loaded = SS.load(f"{path},{bare}", env.mj_model.nq, env.mj_model.nv)
+  np.testing.assert_allclose(np.asarray(loaded.phase), [0.3, 0.0], atol=1e-6)
+  np.testing.assert_array_equal(np.asarray(loaded.swing), [[0.0, 1.0], [1.0, 0.0]])
 
 
 def test_select_keeps_the_roles_states_every_nth_step_while_running():
@@ -171,6 +181,25 @@ def test_select_before_switch_keeps_each_switch_state_and_the_steps_before_it():
   assert len(SS.select(recorded, steps=np.array([5, 8, 8]), every=1, before_switch=2).qpos) == 2
   with pytest.raises(ValueError, match="before_switch must be >= 0, got -1"):
     SS.select(recorded, steps=np.array([8, 8, 8]), every=1, before_switch=-1)
+
+
+def test_takeovers_keep_each_runs_first_state_of_one_artifacts_setup_policy():
+  horizon, envs = 7, 4
+  role, pair = np.zeros((horizon, envs), int), np.zeros((horizon, envs), int)
+  role[2:, 0], pair[2:, 0] = 1, 1          # env 0: artifact 1's setup from step 2
+  role[1:4, 1], pair[1:4, 1] = 1, 0        # env 1: artifact 0's setup, then its target and
+  role[4:, 1] = 2                          #   artifact 1's setup from step 5
+  role[5:, 1], pair[5:, 1] = 1, 1
+  role[3:, 2], pair[3:, 2] = 1, 1          # env 2: reaches it at step 3, after its episode ended
+  role[4:, 3], pair[4:, 3] = 2, 1          # env 3: its setup policy switches at detection, step 4
+  qpos = np.arange(horizon * envs, dtype=float).reshape(horizon, envs, 1) * np.ones(3)
+  recorded = dict(role=role, pair=pair, qpos=qpos, qvel=qpos[..., :2], phase=qpos[..., 0] / 100,
+                  swing=np.ones((horizon, envs, 2)))
+  taken = SS.takeovers(recorded, steps=np.array([7, 7, 3, 7]), pair=1)
+  # (step 2, env 0), (step 5, env 1), (step 4, env 3)
+  assert sorted(taken.qpos[:, 0].tolist()) == [8.0, 19.0, 21.0]
+  np.testing.assert_allclose(sorted(taken.phase), [0.08, 0.19, 0.21])
+  assert taken.swing.shape == (3, 2)
 
 
 def test_relocated_moves_and_turns_snapshots_keeping_pose_and_motion(tmp_path):

@@ -96,6 +96,12 @@ def test_a_row_counts_every_run_once(with_setup_row):
     assert 0 <= roles["target_acted"] <= roles["reached"] <= EPISODES
     if serving[name].target is None:
       assert roles["target_acted"] == 0
+  # By what came before: every run meets each artifact once, after the start or one other artifact.
+  for name, before in result["by_predecessor"].items():
+    assert name not in before and set(before) <= {"start", *serving}
+    assert sum(r for r, _ in before.values()) == result["roles"][name]["reached"]
+    assert sum(f for _, f in before.values()) == result["failures"][name]
+  assert sum(before["start"][0] for before in result["by_predecessor"].values()) <= EPISODES
   assert episodes.steps.max() <= HORIZON
 
 

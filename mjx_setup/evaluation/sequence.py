@@ -80,6 +80,25 @@ def served(names, with_setup: bool, setup_checkpoints: Optional[dict] = None) ->
   return out
 
 
+def parse_setup_checkpoints(text: str, names) -> dict:
+  """{artifact: checkpoint} from "stones=PATH,gaps=PATH" (eval.py --setup-checkpoints), each a
+  setup run's checkpoint for an artifact of `names`."""
+  out = {}
+  for item in (i.strip() for i in text.split(",") if i.strip()):
+    name, sep, path = item.partition("=")
+    if not sep or not path:
+      raise ValueError(f"--setup-checkpoints takes ARTIFACT=CHECKPOINT items, got {item!r}")
+    if name not in names:
+      raise ValueError(f"--setup-checkpoints names {name!r}, not an artifact of this sequence "
+                       f"({', '.join(names)})")
+    cfg = checkpoints.read_manifest(path).get("config", {})
+    if cfg.get("kind") != "setup" or cfg.get("terrain") != name:
+      raise ValueError(f"{path} holds a {cfg.get('kind', 'walk')} policy for {cfg.get('terrain')!r}, "
+                       f"not a setup policy for {name!r}")
+    out[name] = path
+  return out
+
+
 def check_rows(rows) -> tuple:
   """The table's rows to run, in the table's order: some of ROWS, each once."""
   rows = tuple(r for r in rows if r)
@@ -203,8 +222,11 @@ def zones(episodes) -> tuple:
 
 def summarise(episodes, switches: dict, serving: dict, grid) -> dict:
   """A row's results: success and distance %, failures by artifact and on flat ground (and how
-  many failed runs walked off course, rollouts.Episodes.at_the_side), and per artifact the
-  policies that served it, how many runs reached it and how many of those a target acted on."""
+  many failed runs walked off course, rollouts.Episodes.at_the_side), per artifact the policies
+  that served it, how many runs reached it and how many of those a target acted on, and per
+  artifact and what came before it [runs that reached it, runs that failed in its zone] ("start":
+  walked in from the start; else the artifact before it, whose target brought the robot on, or
+  for the jump the walk after its hand-back)."""
   lo, hi = zones(episodes)
   failed = ~episodes.success
   end = episodes.end_x[:, None]
@@ -218,10 +240,15 @@ def summarise(episodes, switches: dict, serving: dict, grid) -> dict:
                "reached": int((reached & (kinds == n)).sum()),
                "target_acted": int((targeted & reached & (kinds == n)).sum())}
            for n, s in serving.items()}
+  before = np.concatenate([np.full((len(kinds), 1), "start"), kinds[:, :-1]], axis=1)
+  by_predecessor = {n: {b: [int((reached & (kinds == n) & (before == b)).sum()),
+                            int((failed[:, None] & at & (kinds == n) & (before == b)).sum())]
+                        for b in ("start", *serving) if b != n}
+                    for n in serving}
   summary = episodes.summary()
   return {"success": summary["success"], "distance": summary["distance"], "fell": summary["fell"],
           "failures": failures, "failed_at_the_side": int(episodes.at_the_side(grid.width / 2).sum()),
-          "roles": roles}
+          "roles": roles, "by_predecessor": by_predecessor}
 
 
 def key_set(names) -> str:

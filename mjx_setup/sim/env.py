@@ -183,8 +183,10 @@ class BipedEnv(Env):
     qpos = self._data0.qpos.at[0:3].set(jnp.stack([x, y, ground + robot.STAND_HEIGHT + 0.002]))
     qpos = qpos.at[3:7].set(jnp.stack([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]))
     qvel = jnp.zeros_like(self._data0.qvel)
+    phase, swing = jnp.zeros(()), jnp.asarray(start_states_lib.STANDING_SWING)
     if self._start_states is not None:
-      qpos, qvel = self._maybe_snapshot(jax.random.fold_in(rng, 2), terrain, qpos, qvel)
+      qpos, qvel, phase, swing = self._maybe_snapshot(jax.random.fold_in(rng, 2), terrain,
+                                                      (qpos, qvel, phase, swing))
       x = qpos[0]
     joint_noise, velocity_noise = cfg.get("start_joint_noise", 0.0), cfg.get("start_velocity_noise", 0.0)
     qpos = qpos.at[7:].add(jax.random.uniform(kjoint, qpos[7:].shape, minval=-joint_noise,
@@ -194,8 +196,8 @@ class BipedEnv(Env):
     data = mjx.forward(self._model_for(terrain), data)
     contacts = self.foot_contacts(data)
     sim = SimState(data=data, terrain=terrain, contacts=contacts,
-                   swing=jnp.array([1.0, 0.0]), start_x=x, physics_steps=jnp.zeros((), jnp.int32),
-                   phase=jnp.zeros(()), settled=jnp.zeros((), jnp.int32),
+                   swing=swing, start_x=x, physics_steps=jnp.zeros((), jnp.int32),
+                   phase=phase, settled=jnp.zeros((), jnp.int32),
                    succeeded=jnp.zeros((), bool))
     vec = self.state_vector(sim, contacts)
     obs = {"state": vec, "pixels/depth": self._depth_or_blank(sim)}
@@ -210,15 +212,17 @@ class BipedEnv(Env):
     return State(pipeline_state=sim, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
                  metrics=metrics, info={})
 
-  def _maybe_snapshot(self, rng, terrain, qpos, qvel):
+  def _maybe_snapshot(self, rng, terrain, start):
     """With probability start_states_share, a stored snapshot (uniform) placed before `terrain`'s
-    artifact instead of (qpos, qvel); the start noise is added to either."""
+    artifact instead of `start` (qpos, qvel, gait clock, swing flags); the start noise is added to
+    either."""
     k_use, k_pick = jax.random.split(rng)
     snapshots = self._start_states
     i = jax.random.randint(k_pick, (), 0, snapshots.qpos.shape[0])
     use = jax.random.uniform(k_use) < self.config.start_states_share
-    return (jnp.where(use, start_states_lib.placed(snapshots.qpos[i], terrain, self.grid), qpos),
-            jnp.where(use, snapshots.qvel[i], qvel))
+    stored = (start_states_lib.placed(snapshots.qpos[i], terrain, self.grid), snapshots.qvel[i],
+              snapshots.phase[i], snapshots.swing[i])
+    return tuple(jnp.where(use, a, b) for a, b in zip(stored, start))
 
   def step(self, state: State, action: jax.Array) -> State:
     if tuple(action.shape) != (self.action_size,):

@@ -10,7 +10,14 @@ policy's (each a state it might have switched in; one it did switch in is the ta
 
 A snapshot is stored relative to its terrain: x from the artifact's start, z above the ground
 under the base. So it fits any terrain of the same kind (a single artifact; on a sequence, the
-first one).
+first one, or with `recorder(engaged=True)` the artifact the controller engaged). It keeps the
+gait's clock and swing flags too, so a robot started from it mid-stride steps on in phase.
+
+`takeovers` keeps, from a sequence's recording, the state each run hands an artifact's setup
+policy at its detection: what the policy before it (the walk, or the last artifact's target) left,
+states a setup policy trained from the walk's approach alone never meets (the paper's discussion:
+"the robot visits states in the terrain sequence that it does not experience when training the
+setup policy on the individual terrain types"). `eval.py sequence --save-states DIR` writes them.
 
 `relocated` moves snapshots to another distance before the artifact and heading (pose and motion
 otherwise kept): the setup policy's own stances placed where the target succeeds from them, as
@@ -40,6 +47,11 @@ class Snapshots(NamedTuple):
   """NumPy arrays from `select`, jax arrays from `load` (the env indexes them inside jit)."""
   qpos: Any   # (N, nq), x from the artifact's start, z above the ground under the base
   qvel: Any   # (N, nv)
+  phase: Any = None   # (N,) the gait clock (env SimState.phase); None: a standing start's, 0
+  swing: Any = None   # (N, 2) the swing flags; None: a standing start's, right leg first
+
+
+STANDING_SWING = (1.0, 0.0)   # env.reset's swing flags: the right leg swings first
 
 
 def to_relative(qpos, heights, artifact_x, grid: terrain_lib.GridSpec):
@@ -55,14 +67,28 @@ def placed(qpos, terrain: terrain_lib.Terrain, grid: terrain_lib.GridSpec):
   return qpos.at[0].set(x).at[2].add(terrain_lib.height_at(terrain.heights, grid, x, qpos[1]))
 
 
-def recorder(grid: terrain_lib.GridSpec):
-  """`record(state)` for rollouts.make_run: each env's relative qpos, qvel and the role acting."""
+def recorder(grid: terrain_lib.GridSpec, engaged: bool = False):
+  """`record(state)` for rollouts.make_run: each env's relative qpos, qvel, gait clock and swing
+  flags, the role acting and its artifact pair. x is measured from the first artifact, or with
+  `engaged` from the one the controller engaged (a sequence; the first before any)."""
   def record(state):
     sim = state.pipeline_state
-    return dict(qpos=to_relative(sim.data.qpos, sim.terrain.heights, sim.terrain.artifact_start[:, 0],
-                                 grid),
-                qvel=sim.data.qvel, role=state.info["role"])
+    starts = sim.terrain.artifact_start
+    if engaged:
+      slot = jnp.clip(state.info["engaged"], 0, starts.shape[1] - 1)
+      artifact_x = jnp.take_along_axis(starts, slot[:, None], axis=1)[:, 0]
+    else:
+      artifact_x = starts[:, 0]
+    return dict(qpos=to_relative(sim.data.qpos, sim.terrain.heights, artifact_x, grid),
+                qvel=sim.data.qvel, phase=sim.phase, swing=sim.swing, role=state.info["role"],
+                pair=state.info["pair"])
   return record
+
+
+def _kept(recorded: dict, keep: np.ndarray) -> Snapshots:
+  """The recorded states at `keep` (T, B), the fields a recording holds (clock, swing: optional)."""
+  return Snapshots(*(np.asarray(recorded[k])[keep] if k in recorded else None
+                     for k in Snapshots._fields))
 
 
 def select(recorded: dict, steps: np.ndarray, every: int, role: int = roles.SETUP,
@@ -84,7 +110,19 @@ def select(recorded: dict, steps: np.ndarray, every: int, role: int = roles.SETU
     is_target = (recorded["role"] == roles.TARGET) & alive
     first = np.argmax(is_target, axis=0)[None, :]
     keep = is_target.any(axis=0)[None, :] & (t <= first) & (t >= first - before_switch)
-  return Snapshots(qpos=np.asarray(recorded["qpos"])[keep], qvel=np.asarray(recorded["qvel"])[keep])
+  return _kept(recorded, keep)
+
+
+def takeovers(recorded: dict, steps: np.ndarray, pair: int) -> Snapshots:
+  """Each episode's first state where artifact `pair`'s setup or target policy acted
+  (recorder(engaged=True)'s recording, (T, B, ...); `steps` (B,) as for `select`): the state the
+  controller handed its setup policy at the artifact's detection (which may switch on it at once).
+  Episodes that never reached it give none."""
+  t = np.arange(recorded["role"].shape[0])[:, None]
+  acting = ((recorded["role"] != roles.DEFAULT) & (recorded["pair"] == pair)
+            & (t < np.asarray(steps)[None, :]))
+  keep = acting & (t == np.argmax(acting, axis=0)[None, :]) & acting.any(axis=0)[None, :]
+  return _kept(recorded, keep)
 
 
 def save(path, snapshots: Snapshots) -> pathlib.Path:
@@ -96,7 +134,8 @@ def save(path, snapshots: Snapshots) -> pathlib.Path:
     raise ValueError(f"no start states to save to {path} (the role never acted)")
   path.parent.mkdir(parents=True, exist_ok=True)
   tmp = path.with_name(path.name + ".tmp.npz")
-  np.savez(tmp, qpos=np.asarray(snapshots.qpos, np.float32), qvel=np.asarray(snapshots.qvel, np.float32))
+  arrays = {k: np.asarray(v, np.float32) for k, v in snapshots._asdict().items() if v is not None}
+  np.savez(tmp, **arrays)
   os.replace(tmp, path)
   return path
 
@@ -109,21 +148,27 @@ def read(path) -> Snapshots:
   with np.load(path) as data:
     if "qpos" not in data or "qvel" not in data:
       raise ValueError(f"{path} has arrays {sorted(data)}, expected 'qpos' and 'qvel'")
-    return Snapshots(qpos=data["qpos"], qvel=data["qvel"])
+    return Snapshots(*(data[k] if k in data else None for k in Snapshots._fields))
 
 
 def load(paths: str, nq: int, nv: int) -> Snapshots:
   """Snapshots from one .npz path or several, comma-separated (concatenated), checked against the
-  model's nq and nv, as jax arrays."""
-  qpos, qvel = [], []
+  model's nq and nv, as jax arrays; a file without a gait clock and swing flags gets a standing
+  start's."""
+  parts = []
   for path in (paths_lib.locate(p.strip()) for p in str(paths).split(",")):
-    q, v = read(path)
+    q, v, phase, swing = read(path)
     if q.ndim != 2 or q.shape[1] != nq or v.shape != (q.shape[0], nv) or not len(q):
       raise ValueError(f"{path} holds qpos {q.shape} and qvel {v.shape}; this model needs "
                        f"(N, {nq}) and (N, {nv}) with N >= 1")
-    qpos.append(q)
-    qvel.append(v)
-  return Snapshots(qpos=jnp.asarray(np.concatenate(qpos)), qvel=jnp.asarray(np.concatenate(qvel)))
+    n = len(q)
+    phase = np.zeros(n, np.float32) if phase is None else phase
+    swing = np.tile(np.asarray(STANDING_SWING, np.float32), (n, 1)) if swing is None else swing
+    if phase.shape != (n,) or swing.shape != (n, 2):
+      raise ValueError(f"{path} holds phase {phase.shape} and swing {swing.shape} for {n} states; "
+                       f"expected ({n},) and ({n}, 2)")
+    parts.append((q, v, phase, swing))
+  return Snapshots(*(jnp.asarray(np.concatenate(column)) for column in zip(*parts)))
 
 
 def relocated(snapshots: Snapshots, seed: int, before: tuple, yaw: float) -> Snapshots:
@@ -151,7 +196,7 @@ def relocated(snapshots: Snapshots, seed: int, before: tuple, yaw: float) -> Sna
   vx, vy = qvel[:, :2].T
   qvel[:, 0], qvel[:, 1] = ct * vx - st * vy, st * vx + ct * vy
   qpos[:, 0] = -rng.uniform(near, far, n)
-  return Snapshots(qpos=qpos.astype(np.float32), qvel=qvel.astype(np.float32))
+  return snapshots._replace(qpos=qpos.astype(np.float32), qvel=qvel.astype(np.float32))
 
 
 def main(argv=None):
