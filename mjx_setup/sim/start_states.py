@@ -10,8 +10,8 @@ policy's (each a state it might have switched in; one it did switch in is the ta
 
 A snapshot is stored relative to its terrain: x from the artifact's start, z above the ground
 under the base. So it fits any terrain of the same kind (a single artifact; on a sequence, the
-first one, or with `recorder(engaged=True)` the artifact the controller engaged). It keeps the
-gait's clock and swing flags too, so a robot started from it mid-stride steps on in phase.
+first one, or with `recorder(engaged=True)` the artifact the controller engaged, where it keeps
+the gait's clock and swing flags too, so a robot started from it mid-stride steps on in phase).
 
 `takeovers` keeps, from a sequence's recording, the state each run hands an artifact's setup
 policy at its detection: what the policy before it (the walk, or the last artifact's target) left,
@@ -68,20 +68,23 @@ def placed(qpos, terrain: terrain_lib.Terrain, grid: terrain_lib.GridSpec):
 
 
 def recorder(grid: terrain_lib.GridSpec, engaged: bool = False):
-  """`record(state)` for rollouts.make_run: each env's relative qpos, qvel, gait clock and swing
-  flags, the role acting and its artifact pair. x is measured from the first artifact, or with
-  `engaged` from the one the controller engaged (a sequence; the first before any)."""
+  """`record(state)` for rollouts.make_run: each env's relative qpos and qvel, the role acting and
+  its artifact pair; x measured from the first artifact. With `engaged` (a sequence's states at
+  each setup policy's takeover, starts for a setup run) x is measured from the artifact the
+  controller engaged (the first before any), and the gait's clock and swing flags are kept: the
+  setup policy steps on in the walk gait's phase. Without, they are not: those states start a
+  target fine-tune, whose own motion starts at its beginning."""
   def record(state):
     sim = state.pipeline_state
     starts = sim.terrain.artifact_start
+    out = dict(qvel=sim.data.qvel, role=state.info["role"], pair=state.info["pair"])
     if engaged:
       slot = jnp.clip(state.info["engaged"], 0, starts.shape[1] - 1)
       artifact_x = jnp.take_along_axis(starts, slot[:, None], axis=1)[:, 0]
+      out.update(phase=sim.phase, swing=sim.swing)
     else:
       artifact_x = starts[:, 0]
-    return dict(qpos=to_relative(sim.data.qpos, sim.terrain.heights, artifact_x, grid),
-                qvel=sim.data.qvel, phase=sim.phase, swing=sim.swing, role=state.info["role"],
-                pair=state.info["pair"])
+    return dict(qpos=to_relative(sim.data.qpos, sim.terrain.heights, artifact_x, grid), **out)
   return record
 
 
