@@ -527,11 +527,8 @@ def single(args):
     raise ValueError("--save-states-before-switch must be >= 0, got "
                      f"{args.save_states_before_switch}")
   checkpoint = args.checkpoint or paths.shipped("setup", args.terrain)
-  manifest = checkpoints.read_manifest(checkpoint)
-  cfg = manifest.get("config", {})
-  if cfg.get("kind") != "setup" or cfg.get("terrain") != args.terrain:
-    raise ValueError(f"{checkpoint} holds a {cfg.get('kind', 'walk')} policy for "
-                     f"{cfg.get('terrain')!r}, not a setup policy for {args.terrain!r}")
+  manifest = checkpoints.setup_manifest(checkpoint, args.terrain)
+  cfg = manifest["config"]
   walk = args.walk_checkpoint or pathlib.Path(cfg["walk_checkpoint"])
   target = args.target_checkpoint or pathlib.Path(checkpoints.frozen_target(checkpoint))
   key, horizon = jax.random.PRNGKey(args.seed), int(args.horizon or 1200)

@@ -91,10 +91,7 @@ def parse_setup_checkpoints(text: str, names) -> dict:
     if name not in names:
       raise ValueError(f"--setup-checkpoints names {name!r}, not an artifact of this sequence "
                        f"({', '.join(names)})")
-    cfg = checkpoints.read_manifest(path).get("config", {})
-    if cfg.get("kind") != "setup" or cfg.get("terrain") != name:
-      raise ValueError(f"{path} holds a {cfg.get('kind', 'walk')} policy for {cfg.get('terrain')!r}, "
-                       f"not a setup policy for {name!r}")
+    checkpoints.setup_manifest(path, name)
     out[name] = path
   return out
 

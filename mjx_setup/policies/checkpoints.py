@@ -76,6 +76,17 @@ def read_manifest(path) -> dict:
     raise CheckpointError(f"corrupt checkpoint manifest {file}: {e}") from e
 
 
+def setup_manifest(checkpoint, terrain: str) -> dict:
+  """The manifest of `checkpoint`, checked to hold a setup policy for `terrain` (a one-line error
+  naming what it holds otherwise)."""
+  manifest = read_manifest(checkpoint)
+  cfg = manifest.get("config", {})
+  if cfg.get("kind") != "setup" or cfg.get("terrain") != terrain:
+    raise ValueError(f"{checkpoint} holds a {cfg.get('kind', 'walk')} policy for "
+                     f"{cfg.get('terrain')!r}, not a setup policy for {terrain!r}")
+  return manifest
+
+
 def frozen_target(setup_checkpoint) -> str:
   """The target checkpoint a setup policy was trained against (its config's), checked to hold the
   policy it was trained with still (the env steps and revision its manifest recorded): a target
